@@ -10,7 +10,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["clip_loss", "delta_clip_loss", "identity_loss", "view_consistency_loss", "close_view_pairs",
+__all__ = ["clip_loss", "delta_clip_loss", "DELTA_EPS", "identity_loss", "view_consistency_loss", "close_view_pairs",
            "sample_tokens"]
 
 
@@ -19,16 +19,25 @@ def clip_loss(image_emb: torch.Tensor, text_emb: torch.Tensor) -> torch.Tensor:
     return -F.cosine_similarity(image_emb, text_emb.reshape(1, -1), dim=-1).mean()
 
 
-def delta_clip_loss(image_emb, source_emb, text_emb, base_text_emb) -> torch.Tensor:
+DELTA_EPS = 0.1  # softening of the image direction's norm in delta_clip_loss (unit embeddings)
+
+
+def delta_clip_loss(image_emb, source_emb, text_emb, base_text_emb, eps: float = DELTA_EPS) -> torch.Tensor:
     """Directional CLIP loss (StyleGAN-NADA / TextDeformer).
 
-    −mean cosine(norm(E(render)) − norm(E(source render)), norm(E(prompt)) − norm(E(base prompt))).
-    image_emb, source_emb : (b,d) (same cameras), text_emb, base_text_emb : (d,) -> scalar.
-    At the start (render == source) the image direction is zero and so is this loss.
+    −mean cos(norm(E(render)) − norm(E(source render)), norm(E(prompt)) − norm(E(base prompt))),
+    with the image direction d's norm softened to sqrt(‖d‖² + eps²). image_emb, source_emb : (b,d)
+    (same cameras), text_emb, base_text_emb : (d,) -> scalar.
+
+    At the start (render == source) d is zero. A plain cosine (eps 1e-8 in the reference) then has
+    a gradient of order 1/‖d‖: measured 3e5 at the first iteration against ~0.4 later, and Adam,
+    whose second moment remembers ~1000 steps, all but stopped after it (every run moved by its
+    first ~30 steps only). Softened, the gradient is at most 1/eps; for ‖d‖ ≫ eps it is the cosine.
     """
     d_img = F.normalize(image_emb, dim=-1) - F.normalize(source_emb, dim=-1)
-    d_txt = F.normalize(text_emb.reshape(1, -1), dim=-1) - F.normalize(base_text_emb.reshape(1, -1), dim=-1)
-    return -F.cosine_similarity(d_img, d_txt, dim=-1, eps=1e-8).mean()
+    d_txt = F.normalize(F.normalize(text_emb.reshape(1, -1), dim=-1) - F.normalize(base_text_emb.reshape(1, -1), dim=-1), dim=-1)
+    cos = (d_img * d_txt).sum(-1) / torch.sqrt(d_img.square().sum(-1) + eps**2)
+    return -cos.mean()
 
 
 def identity_loss(J: torch.Tensor, J0: torch.Tensor) -> torch.Tensor:

@@ -6,6 +6,7 @@ import torch
 from mideform.losses import (
     clip_loss,
     close_view_pairs,
+    DELTA_EPS,
     delta_clip_loss,
     identity_loss,
     sample_tokens,
@@ -23,15 +24,19 @@ def test_delta_clip_loss_direction():
     base, target = torch.tensor([1.0, 0.0, 0.0]), torch.tensor([0.0, 1.0, 0.0])
     src = torch.tensor([[2.0, 0.0, 0.0]])  # looks like the base text
     towards = torch.tensor([[0.0, 3.0, 0.0]])  # moved all the way to the target text
-    assert delta_clip_loss(towards, src, target, base).item() == pytest.approx(-1.0, abs=1e-6)
-    assert delta_clip_loss(src, towards, target, base).item() == pytest.approx(1.0, abs=1e-6)
+    soft = 2**0.5 / (2 + DELTA_EPS**2) ** 0.5  # |d| = sqrt 2: the cosine, softened by eps
+    assert delta_clip_loss(towards, src, target, base).item() == pytest.approx(-soft, abs=1e-6)
+    assert delta_clip_loss(src, towards, target, base).item() == pytest.approx(soft, abs=1e-6)
+    assert delta_clip_loss(towards, src, target, base, eps=0.0).item() == pytest.approx(-1.0, abs=1e-6)
     sideways = torch.tensor([[1.0, 0.0, 1.0]])  # changed, but not in the text's direction
     assert -1.0 < delta_clip_loss(sideways, src, target, base).item() < 0.0
-    # no change yet: zero, and finite gradients
-    x = src.clone().requires_grad_(True)
-    loss = delta_clip_loss(x, src, target, base)
-    loss.backward()
-    assert loss.item() == 0.0 and torch.isfinite(x.grad).all()
+    # no change yet, or a change at float rounding: zero, and a gradient bounded by 1/eps, not 1/|d|
+    for nudge in (0.0, 1e-7):
+        x = (src + nudge * torch.tensor([[0.0, 1.0, 1.0]])).requires_grad_(True)
+        loss = delta_clip_loss(x, src, target, base)
+        loss.backward()
+        assert abs(loss.item()) < 1e-5 and torch.isfinite(x.grad).all()
+        assert x.grad.norm() <= 1.0 / DELTA_EPS
 
 
 def test_identity_loss():
