@@ -69,6 +69,11 @@ class Encoder(torch.nn.Module, metaclass=abc.ABCMeta):
     def describe(self) -> dict:
         """What this encoder is, for run summaries: name, pretrained, source, embed_dim, patch_size, input_size."""
 
+    def check_stride(self, stride: int) -> None:
+        """Raise EncoderError unless ``patch_tokens`` takes this stride (an int in 1..patch_size here)."""
+        if isinstance(stride, bool) or not isinstance(stride, int) or not 1 <= stride <= self.patch_size:
+            raise EncoderError(f"stride must be an int in 1..{self.patch_size} (the patch size), got {stride!r}")
+
     def check_prompt(self, prompt: str) -> None:
         """Raise EncoderError if ``prompt`` is empty/blank or has more tokens than ``context_length``.
 

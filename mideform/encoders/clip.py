@@ -33,6 +33,7 @@ from open_clip.constants import HF_SAFE_WEIGHTS_NAME, HF_WEIGHTS_NAME
 from open_clip.transformer import VisionTransformer
 
 from .base import Encoder, EncoderError
+from .stem import ConvStem
 
 __all__ = [
     "ClipEncoder",
@@ -193,9 +194,14 @@ class ClipEncoder(Encoder):
         """
         return self._replay(images, stride, block, embed=stride == self.patch_size)
 
+    def check_stride(self, stride: int) -> None:
+        """Any int in 1..patch_size; with a convolutional stem (the bundled model) patch_size / 2^k."""
+        super().check_stride(stride)
+        if isinstance(self.model.visual.conv1, ConvStem):
+            self.model.visual.conv1.check_stride(stride)
+
     def _replay(self, images, stride, block, embed):
-        if isinstance(stride, bool) or not isinstance(stride, int) or not 1 <= stride <= self.patch_size:
-            raise EncoderError(f"stride must be an int in 1..{self.patch_size} (the patch size), got {stride!r}")
+        self.check_stride(stride)
         if isinstance(block, bool) or not isinstance(block, int) or not -self.n_blocks <= block < self.n_blocks:
             raise EncoderError(
                 f"block must be an int in {-self.n_blocks}..{self.n_blocks - 1} ({self.name} has "
@@ -205,7 +211,10 @@ class ClipEncoder(Encoder):
         x = self.preprocess(images)
         # VisionTransformer._embeds, with the patch convolution's stride reduced (same weights).
         conv = visual.conv1
-        x = F.conv2d(x, conv.weight, conv.bias, stride=stride, padding=conv.padding)
+        if isinstance(conv, ConvStem):
+            x = conv(x, stride=stride)
+        else:
+            x = F.conv2d(x, conv.weight, conv.bias, stride=stride, padding=conv.padding)
         n_images, width, h, w = x.shape
         x = x.flatten(2).transpose(1, 2)  # (b, h*w, width)
         cls = visual.class_embedding.to(x.dtype).expand(n_images, 1, width)
@@ -421,13 +430,34 @@ def _default_tag(arch: str) -> str:
     )
 
 
+def _create_with_stem(base: str, create_kwargs: dict, stem: dict, checkpoint: str | None, arch: str):
+    """open_clip's model for ``create_kwargs`` with a ``ConvStem`` in place of ``visual.conv1``, then
+    the checkpoint (if any) loaded strictly (create_model would load it before the stem is there)."""
+    with _quiet_logger("open_clip.factory"):
+        model = open_clip.create_model(base, pretrained=None, **create_kwargs)
+    model.visual.conv1 = ConvStem(stem["channels"], model.visual.transformer.width)
+    if model.visual.conv1.patch_size != model.visual.patch_size[0]:
+        raise EncoderError(f"{arch}: a stem of {len(stem['channels'])} stride-2 layers has patch size "
+                           f"{model.visual.conv1.patch_size}, the config says {model.visual.patch_size[0]}")
+    if checkpoint is not None:
+        try:
+            open_clip.load_checkpoint(model, checkpoint, strict=True)
+        except Exception as exc:
+            raise EncoderError(f"could not load {checkpoint} into {arch}: {_first_line(exc)}") from exc
+    model.eval()
+    return model
+
+
 def _create_model(arch: str, pretrained: str | None, *, config: dict | None, seed: int):
     """(open_clip model, source string) for an architecture (or explicit config) and weights."""
     if config is None:
         _check_arch(arch)
     _check_vit_config(arch, config if config is not None else open_clip.get_model_config(arch))
     base, create_kwargs = arch, {}
+    stem = None
     if config is not None:
+        config = dict(config)
+        stem = config.pop("conv_stem", None)  # not an open_clip key: put in place of conv1 below
         # create_model's documented **model_kwargs override replaces the base config's top-level keys
         # (embed_dim, vision_cfg, text_cfg, quick_gelu): the tiny model runs the same code as ViT-B-32
         # without registering a config in open_clip's module-global registry.
@@ -451,6 +481,8 @@ def _create_model(arch: str, pretrained: str | None, *, config: dict | None, see
 
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
+        if stem is not None:
+            return _create_with_stem(base, create_kwargs, stem, checkpoint, arch), source
         if checkpoint is None:
             with _quiet_logger("open_clip.factory"):  # "initialized randomly" is what we asked for
                 return open_clip.create_model(base, pretrained=None, **create_kwargs), source
