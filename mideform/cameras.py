@@ -10,7 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Camera", "sample_cameras", "fixed_cameras", "FIXED_VIEWS", "look_at", "framing_distance", "with_key_light"]
+__all__ = ["Camera", "sample_cameras", "fixed_cameras", "FIXED_VIEWS", "look_at", "framing_distance", "with_key_light",
+           "FRAMED_MARGIN"]
 
 
 @dataclass(frozen=True)
@@ -85,6 +86,9 @@ def _light_near(camera_dir: np.ndarray, rng: np.random.Generator, spread_deg: fl
     return cos_t * camera_dir + sin_t * other
 
 
+FRAMED_MARGIN = (0.85, 1.35)  # framed cameras: the shape's half size over the view's half width, about
+
+
 def sample_cameras(
     rng: np.random.Generator,
     n_views: int,
@@ -93,12 +97,17 @@ def sample_cameras(
     dist_range=(2.5, 3.5),
     fov_range=(30.0, 90.0),
     light_spread: float = 30.0,
+    framed: bool = False,
 ) -> list[Camera]:
     """Random views as in the TextDeformer reference.
 
     Elevation Beta(1,5)·elev_max, azimuth U(0,360), distance U(dist_range)·extent (extent = the
     current mesh's half longest side; 1 for a normalised mesh), fov U(fov_range), look-at the
     origin, light direction sampled around the camera. Deterministic for a given ``rng`` state.
+
+    framed : instead of ``dist_range``, put each camera at ``framing_distance`` for its fov, with a
+    margin U(FRAMED_MARGIN): the reference distances with a wide fov leave the shape a few pixels
+    across and with a narrow one crop it (the bundled encoder is trained on framed views).
     """
     cams = []
     for _ in range(n_views):
@@ -106,6 +115,8 @@ def sample_cameras(
         az = float(rng.uniform(0.0, 360.0))
         dist = float(rng.uniform(*dist_range) * extent)
         fov = float(rng.uniform(*fov_range))
+        if framed:
+            dist = framing_distance(extent, fov, margin=float(rng.uniform(*FRAMED_MARGIN)))
         c = Camera(el, az, dist, fov)
         view_dir = -c.origin / np.linalg.norm(c.origin)
         cams.append(Camera(el, az, dist, fov, tuple(_light_near(view_dir, rng, light_spread))))

@@ -1,4 +1,4 @@
-"""``mideform`` command line: inspect, render, deform, bench, demo.
+"""``mideform`` command line: inspect, render, deform, metrics, sweep, bench, demo.
 
 Bad input ends in one line on stderr (``mideform: error: …``) and exit status 2; Ctrl-C during
 ``deform`` writes a checkpoint and the outputs so far and exits with 130.
@@ -145,6 +145,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--beta", type=float, help="weight of the view-consistency loss")
     s.add_argument("--lr", type=float)
     s.add_argument("--param", choices=("jacobians", "vertices"))
+    s.add_argument("--cameras", choices=("reference", "framed"),
+                   help="random views at the reference's distances, or framed to the mesh (demo preset)")
     s.add_argument("--no-vc", action="store_true", help="turn the view-consistency loss off")
     s.add_argument("--vc-stride", type=int)
     s.add_argument("--vc-views", type=int)
@@ -179,9 +181,14 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--vc-views", type=int)
     s.add_argument("--compare-vc", action="store_true", help="run with and without view consistency")
 
-    s = sub.add_parser("demo", help="the README's main job: preview a procedural mesh")
+    s = sub.add_parser("demo", help="the README's main job: deform a procedural sphere into 'a cube', offline")
     s.add_argument("--out", default="out/demo")
-    s.add_argument("--shape", default="sphere")
+    s.add_argument("--shape", default="sphere", help="procedural source mesh (sphere: 1,280 faces; cube: 768)")
+    s.add_argument("--prompt", default="a cube")
+    s.add_argument("--base-prompt", default="a sphere")
+    s.add_argument("--iters", type=int)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--quiet", action="store_true")
     return p
 
 
@@ -216,7 +223,7 @@ def _dispatch(args) -> int:
         from .run import deform
 
         settings = dict(iters=args.iters, views=args.views, res=args.res, spp=args.spp, alpha=args.alpha,
-                        beta=args.beta, lr=args.lr, param=args.param, vc_stride=args.vc_stride,
+                        beta=args.beta, lr=args.lr, param=args.param, cameras=args.cameras, vc_stride=args.vc_stride,
                         vc_views=args.vc_views, scene=args.scene, seed=args.seed, encoder=args.encoder)
         if args.no_vc:
             settings["vc"] = False
@@ -241,21 +248,21 @@ def _dispatch(args) -> int:
         run_bench(args)
         return 0
     if args.command == "demo":
-        from .mesh import write_obj
+        from .run import deform
         from .shapes import make_shape
 
         try:
-            V, F = make_shape(args.shape, 4)
+            V, F = make_shape(args.shape, 3)
         except ValueError as exc:
             from .config import ConfigError
 
             raise ConfigError(str(exc)) from None
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        write_obj(out / f"{args.shape}.obj", V, F)
-        print(json.dumps(inspect_mesh(out / f"{args.shape}.obj"), indent=2))
-        for path in render_previews(out / f"{args.shape}.obj", out / "renders"):
-            print(path)
+        # --preset demo with the bundled encoder; a second call finds the finished run and only
+        # rewrites its outputs (resume), so the demo can be run again into the same folder.
+        summary = deform((V, F), args.prompt, args.base_prompt, args.out, preset="demo", resume=True,
+                         progress=not args.quiet, iters=args.iters, seed=args.seed)
+        print(json.dumps(summary, indent=2))
+        print(f"result: {Path(args.out) / 'result.obj'}; pictures: {Path(args.out) / 'figures'}")
         return 0
     raise AssertionError(args.command)
 

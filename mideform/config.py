@@ -33,6 +33,7 @@ class DeformConfig:
     w_delta: float = 1.0
     alpha: float = 0.5  # identity regulariser ‖J − J₀‖²
     beta: float = 0.5  # view-consistency loss
+    cameras: str = "reference"  # random views at the reference's distances, or "framed" to the mesh
     param: str = "jacobians"  # or "vertices" (ablation: per-vertex offsets)
     vc: bool = True
     vc_stride: int = 16  # ViT patch stride for the view-consistency tokens (paper: 8 with B/32)
@@ -61,6 +62,8 @@ class DeformConfig:
                 raise ConfigError(f"{name}={v!r}: must be a finite number >= 0")
         if not self.lr > 0:
             raise ConfigError(f"lr={self.lr!r}: must be > 0")
+        if self.cameras not in ("reference", "framed"):
+            raise ConfigError(f"cameras={self.cameras!r}: choose 'reference' or 'framed'")
         if self.param not in ("jacobians", "vertices"):
             raise ConfigError(f"param={self.param!r}: choose 'jacobians' or 'vertices'")
         return self
@@ -76,7 +79,7 @@ PRESETS: dict[str, dict] = {
     "paper": dict(iters=2500, views=25, res=512, spp=8, vc_stride=8, vc_views=0, vc_every=1, snapshot_every=250,
                   checkpoint_every=50),
     # demo: the bundled encoder on a ~1k-face mesh in a few minutes on 2 cores (README's main job)
-    "demo": dict(encoder="bundled", iters=150, views=6, res=128, spp=4, lr=0.005, vc_stride=8, vc_views=2,
+    "demo": dict(encoder="bundled", cameras="framed", iters=150, views=6, res=128, spp=4, lr=0.01, vc_stride=8, vc_views=2,
                  vc_every=2, snapshot_every=25, checkpoint_every=25),
     # tiny: end-to-end checks and notebooks in CI (seconds)
     "tiny": dict(iters=4, views=2, res=32, spp=2, vc_stride=8, vc_every=1, snapshot_every=2, checkpoint_every=2,

@@ -172,6 +172,8 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         encoder = load_encoder(cfg.encoder)
     for p in filter(None, (cfg.prompt, cfg.base_prompt)):
         encoder.check_prompt(p)
+    if cfg.vc:
+        encoder.check_stride(cfg.vc_stride)  # before any output, not at the first view-consistency step
     out.mkdir(parents=True, exist_ok=True)
     if scene_xml is not None:
         atomic_write_bytes(out / "scene.xml", scene_xml)
