@@ -1,19 +1,22 @@
 """Train mideform's bundled text–image ViT on renders of procedural shapes.
 
-    python training/train_bundled.py [--steps 4000] [--shapes 5000] [--out mideform/weights]
+    python training/train_bundled.py [--steps 4000] [--shapes 6000] [--out mideform/weights]
 
 Data: shapes from ``mideform.shapes.attributed_shape`` (7 families × size × deformation/surface
-attributes), rendered by mideform's own renderer with the random cameras, lights and
-backgrounds that deformation uses, captioned from their parameters ("a tall twisted box").
-Some attribute combinations are held out entirely (their captions are never trained on) and new
-shape instances are drawn for evaluation. Model: an open_clip CLIP (ViT image tower, small text
+attributes), rendered by mideform's own renderer with the random cameras (``--camera framed``: as
+``mideform deform --cameras framed`` and the demo preset), lights and backgrounds that deformation
+uses, captioned from their parameters ("a tall twisted box"). Some size + modifier combinations
+are held out entirely (their captions are never trained on) and new shape instances are drawn for
+evaluation. Model: an open_clip CLIP (ViT image tower with a convolutional stem, small text
 transformer) built from a config, so it runs through the same ``ClipEncoder`` code as CLIP.
 Loss: image→caption cross-entropy over all training captions (captions repeat across images,
-so in-batch CLIP negatives would contain positives) plus caption→image cross-entropy within the
-batch with the images of the same caption as soft targets.
+so in-batch CLIP negatives would contain positives), caption→image cross-entropy within the
+batch with the images of the same caption as soft targets, and linear attribute heads (family,
+size, modifier) on both embeddings, used in training only.
 
-Seeded and reproducible; writes ``bundled.safetensors`` (float16) and ``bundled.json`` (config,
-data, settings, training curve, held-out scores) to ``--out``.
+Seeded and reproducible; writes ``bundled.safetensors`` (float16), ``bundled.json`` (config,
+data, settings, training curve, held-out scores), ``bundled.md`` and ``training_curve.png`` to
+``--out``; ``--report-only`` scores the weights already there again.
 """
 from __future__ import annotations
 
@@ -29,7 +32,7 @@ import torch.nn.functional as F
 from safetensors.torch import save_file
 from tqdm import tqdm
 
-from mideform.cameras import Camera, sample_cameras
+from mideform.cameras import sample_cameras
 from mideform.encoders.clip import ClipEncoder
 from mideform.outputs import to_uint8
 from mideform.render import Renderer
@@ -38,6 +41,9 @@ from mideform.shapes import DEFORMS, FAMILIES, SIZES, SURFACES, attributed_shape
 MODEL_CONFIG = {
     "embed_dim": 128,
     "quick_gelu": False,
+    # stride-2 3×3 convolutions in place of the 16×16 patchify layer (mideform/encoders/stem.py):
+    # with the plain patchify stem this ViT stayed at chance on this data within the budget
+    "conv_stem": {"channels": [24, 48, 96, 192]},
     "vision_cfg": {"image_size": 128, "patch_size": 16, "width": 192, "layers": 4, "head_width": 64, "pool_type": "avg"},
     "text_cfg": {"context_length": 16, "vocab_size": 49408, "width": 96, "heads": 2, "layers": 2},
 }
@@ -65,22 +71,17 @@ def split_combos(n_held_out: int, seed: int):
 class ShapeRenderer:
     """Renders attributed shapes: one scene per topology (icosphere-mapped families, torus)."""
 
-    def __init__(self, res: int, spp: int, camera: str = "mixed"):
+    def __init__(self, res: int, spp: int, camera: str = "framed"):
         self.sphere = Renderer(*icosphere(4), res=res, spp=spp)
         self.torus = Renderer(*torus(), res=res, spp=spp)
         self.camera = camera
 
     def cameras(self, rng, n_views: int):
-        """The deformation's random cameras; 'framed' moves each to the distance at which the
-        shape fills the view (the reference distances leave it anywhere from tiny to cropped,
-        which measured much slower to learn from); 'mixed' frames every other view."""
-        cams = sample_cameras(rng, n_views)
-        out = []
-        for i, c in enumerate(cams):
-            if self.camera == "framed" or (self.camera == "mixed" and rng.random() < 0.5):
-                c = Camera(c.elevation, c.azimuth, 1.25 / np.tan(np.radians(c.fov) / 2), c.fov, c.light_dir)
-            out.append(c)
-        return out
+        """The deformation's random cameras (``sample_cameras``): 'framed' as ``--cameras framed``
+        (the demo preset), 'reference' at the reference's distances, 'mixed' one or the other per view."""
+        if self.camera == "mixed":
+            return [sample_cameras(rng, 1, framed=bool(rng.random() < 0.5))[0] for _ in range(n_views)]
+        return sample_cameras(rng, n_views, framed=self.camera == "framed")
 
     def render(self, combo, rng, n_views: int) -> list[np.ndarray]:
         fam, size, mod, _ = combo
@@ -94,7 +95,7 @@ class ShapeRenderer:
         return imgs
 
 
-def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="mixed"):
+def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="framed"):
     """(images (N,res,res,3) uint8, caption index (N,)) for n_shapes shapes drawn from combo_list."""
     rng = np.random.default_rng(seed)
     sr = ShapeRenderer(res, spp, camera)
@@ -109,6 +110,33 @@ def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="mix
 
 def to_batch(imgs: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(imgs).permute(0, 3, 1, 2).float() / 255.0
+
+
+ATTRIBUTE_SIZES = (len(FAMILIES), 1 + len(SIZES), 1 + len(DEFORMS) + len(SURFACES))
+
+
+def _attribute_labels(combo_list) -> torch.Tensor:
+    """(len(combo_list), 3) long: family, size (0 = none) and modifier (0 = none) of each combo."""
+    mods = DEFORMS + SURFACES
+    return torch.tensor([[FAMILIES.index(f), 0 if sz is None else 1 + SIZES.index(sz), 0 if m is None else 1 + mods.index(m)]
+                         for f, sz, m, _ in combo_list])
+
+
+def augment(x: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
+    """Per image: a random square crop of 85–100 % of the side (resized back) and a mirror flip.
+
+    Square, so the aspect ratios that "tall", "flat", "long" describe are kept; mirroring is
+    safe because no caption has handedness. x (b,3,S,S) in [0,1] -> same shape.
+    """
+    b, _, S, _ = x.shape
+    out = torch.empty_like(x)
+    for i in range(b):
+        c = int(S * rng.uniform(0.85, 1.0))
+        y0, x0 = rng.integers(0, S - c + 1, size=2)
+        crop = x[i:i + 1, :, y0:y0 + c, x0:x0 + c]
+        crop = F.interpolate(crop, size=(S, S), mode="bilinear", align_corners=False) if c != S else crop
+        out[i] = crop[0].flip(-1) if rng.random() < 0.5 else crop[0]
+    return out
 
 
 def retrieval(enc: ClipEncoder, imgs, labels, captions) -> dict:
@@ -176,19 +204,24 @@ def train(args):
     enc = ClipEncoder("bundled", None, config=MODEL_CONFIG, seed=args.seed)
     model = enc.model
     model.requires_grad_(True)
-    model.train()
+    model.train()  # BatchNorm of the stem uses batch statistics while training
     tokens = enc.tokenizer(train_caps)
-    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=0.05)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=args.steps, pct_start=min(0.5, max(0.05, 2 / args.steps)))
+    # Attribute heads (training only, not shipped): both embeddings must say the family, size and
+    # modifier linearly, which is what lets an unseen combination of seen words match its images.
+    attr = _attribute_labels(train_c)  # (captions, 3) indices into the three vocabularies
+    heads = torch.nn.ModuleList(torch.nn.Linear(MODEL_CONFIG["embed_dim"], n) for n in ATTRIBUTE_SIZES)
+    params = list(model.parameters()) + list(heads.parameters())
+    opt = torch.optim.AdamW(params, lr=args.lr, weight_decay=0.05)
+    warm = max(1, min(args.warmup, args.steps // 2))
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda t: min(1.0, (t + 1) / warm) * 0.5 * (1 + np.cos(np.pi * min(1.0, t / args.steps))))
     rng = np.random.default_rng(args.seed)
     curve = []
     bar = tqdm(range(args.steps), desc="train", unit="step")
     t1 = time.time()
     for step in bar:
         idx = rng.integers(len(imgs), size=args.batch)
-        x = to_batch(imgs[idx])
-        if rng.random() < 0.5:  # mirror images: shapes have no handedness in their captions
-            x = x.flip(-1)
+        x = augment(to_batch(imgs[idx]), rng)
         y = torch.as_tensor(labels[idx])
         img = F.normalize(model.encode_image(enc.preprocess(x)), dim=-1)
         txt = F.normalize(model.encode_text(tokens), dim=-1)
@@ -197,9 +230,12 @@ def train(args):
         cols = logits[:, y].T  # (batch captions, batch images)
         same = (y[:, None] == y[None, :]).float()
         loss_t2i = -(same / same.sum(1, keepdim=True) * F.log_softmax(cols, dim=1)).sum(1).mean()
-        loss = 0.5 * (loss_i2t + loss_t2i)
+        loss_attr = sum(F.cross_entropy(h(img), attr[y, k]) + F.cross_entropy(h(txt), attr[:, k])
+                        for k, h in enumerate(heads)) / len(heads)
+        loss = 0.5 * (loss_i2t + loss_t2i) + args.attr_weight * loss_attr
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, 5.0)
         opt.step()
         sched.step()
         acc = float((logits.argmax(1) == y).float().mean())
@@ -210,8 +246,9 @@ def train(args):
         if args.eval_every and (step + 1) % args.eval_every == 0:
             model.eval()
             scores = retrieval(enc, ev_held, ev_held_lab, held_caps)
-            tqdm.write(f"step {step + 1}: held-out {scores}")
+            tqdm.write(f"step {step + 1}: held-out {json.dumps(scores)}")
             curve[-1]["held_out_image_to_text_R@1"] = scores["image_to_text_R@1"]
+            curve[-1]["held_out_text_to_image_R@1"] = scores["text_to_image_R@1"]
             model.train()
     t_train = time.time() - t1
     model.eval()
@@ -238,15 +275,104 @@ def train(args):
     (out / "bundled.json").write_text(json.dumps(meta, indent=1) + "\n")
     print(f"wrote {out / 'bundled.safetensors'} ({(out / 'bundled.safetensors').stat().st_size / 1e6:.1f} MB) "
           f"and {out / 'bundled.json'}; data {t_data:.0f} s, training {t_train:.0f} s")
-    return scores
+    return report(out, {"held_out_captions": (ev_held, ev_held_lab), "seen_captions_new_shapes": (ev_seen, ev_seen_lab)})
+
+
+def _eval_sets(settings: dict) -> dict:
+    """The evaluation renders of a run with these settings (the same seeds as in ``_load_or_render``)."""
+    train_c, held_c = split_combos(settings["held_out"], settings["seed"])
+    args = (settings["res"], settings["spp"])
+    seen = make_images(train_c, 0, 1, *args, settings["seed"] + 1, "render eval (seen captions)", settings["camera"])
+    held = [make_images(held_c, 0, 1, *args, settings["seed"] + 2 + rep, f"render eval (held out) {rep + 1}",
+                        settings["camera"]) for rep in range(settings["held_out_instances"])]
+    return {"held_out_captions": (np.concatenate([h[0] for h in held]), np.concatenate([h[1] for h in held])),
+            "seen_captions_new_shapes": seen}
+
+
+def report(out: Path, eval_sets: dict | None = None) -> dict:
+    """Score the *shipped* (float16) weights in ``out`` and write ``bundled.md`` and ``training_curve.png``.
+
+    eval_sets : {name: (images, labels)}; rendered again from bundled.json's settings when None.
+    Adds "scores_shipped" to bundled.json; returns it.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    meta = json.loads((out / "bundled.json").read_text())
+    settings = meta["settings"]
+    eval_sets = eval_sets or _eval_sets(settings)
+    enc = ClipEncoder("bundled", str(out / "bundled.safetensors"), config=meta["model_config"])
+    captions = {"held_out_captions": meta["data"]["held_out_captions"],
+                "seen_captions_new_shapes": meta["data"]["train_captions"]}
+    shipped = {name: retrieval(enc, imgs, labels, captions[name]) for name, (imgs, labels) in eval_sets.items()}
+    meta["scores_shipped"] = shipped
+    (out / "bundled.json").write_text(json.dumps(meta, indent=1) + "\n")
+
+    curve = meta["curve"]
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax[0].plot([c["step"] for c in curve], [c["loss"] for c in curve])
+    ax[0].set(xlabel="step", ylabel="training loss", title="loss")
+    evals = [c for c in curve if "held_out_image_to_text_R@1" in c]
+    ax[1].plot([c["step"] for c in curve], [c["train_acc"] for c in curve], label="train batch caption accuracy", alpha=0.6)
+    for key, label in (("held_out_image_to_text_R@1", "held-out image→text R@1"),
+                       ("held_out_text_to_image_R@1", "held-out text→image R@1")):
+        pts = [c for c in evals if key in c]
+        if pts:
+            ax[1].plot([c["step"] for c in pts], [c[key] for c in pts], "o-", label=label)
+    ax[1].set(xlabel="step", ylim=(0, 1), title="accuracy / recall")
+    ax[1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "training_curve.png", dpi=90)
+    plt.close(fig)
+
+    d = meta["data"]
+    rows = "\n".join(f"| {name.replace('_', ' ')} | {sc['n_captions']} | {sc['n_images']} | "
+                     f"{sc['image_to_text_R@1']:.3f} | {sc['image_to_text_R@5']:.3f} | "
+                     f"{sc['text_to_image_R@1']:.3f} | {sc['text_to_image_R@5']:.3f} |" for name, sc in shipped.items())
+    cmd = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in settings.items() if k not in ("cache", "threads") and v is not None)
+    md = f"""# The bundled encoder
+
+Trained by `python training/train_bundled.py` ({cmd}) in {meta['time_s']['data']:.0f} s of rendering and
+{meta['time_s']['train']:.0f} s of training on 2 CPU cores (torch {meta['torch']}). Weights: `bundled.safetensors`
+(float16); config, data, settings, the whole training curve and the scores: `bundled.json`.
+
+**Model.** An open_clip CLIP: ViT image tower ({meta['model_config']['vision_cfg']}) with a convolutional
+stem ({meta['model_config'].get('conv_stem')}, `mideform/encoders/stem.py`) in place of the patchify layer;
+text transformer {meta['model_config']['text_cfg']}; embedding {meta['model_config']['embed_dim']}.
+
+**Data.** {d['shapes']} procedural shapes ({', '.join(d['families'])}; sizes {', '.join(d['sizes'])};
+modifiers {', '.join(d['deforms'] + d['surfaces'])}), {d['views_per_shape']} views each
+({d['train_images']} images, {d['render_res']}² at {d['spp']} spp, `{settings['camera']}` cameras of
+`mideform.cameras.sample_cameras`, its lights and random backgrounds), captioned from their parameters:
+{len(d['train_captions'])} training captions. Held out: {len(d['held_out_captions'])} size + modifier
+combinations whose captions are never trained on ({', '.join(d['held_out_captions'])}), rendered
+{settings['held_out_instances']} times each from new shape instances.
+
+**Scores of the shipped float16 weights** (R@k: the right caption among the k best of that set's
+captions, image→text per image; text→image: an image of that caption among the k best images):
+
+| evaluation set | captions | images | image→text R@1 | R@5 | text→image R@1 | R@5 |
+|---|---|---|---|---|---|---|
+{rows}
+
+![training curve](training_curve.png)
+"""
+    (out / "bundled.md").write_text(md)
+    print(json.dumps(shipped, indent=2))
+    return shipped
 
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=4000)
-    p.add_argument("--batch", type=int, default=128)
+    p.add_argument("--batch", type=int, default=96)
     p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--shapes", type=int, default=5000)
+    p.add_argument("--warmup", type=int, default=150, help="steps of linear learning-rate warm-up (then cosine)")
+    p.add_argument("--attr-weight", type=float, default=0.5, help="weight of the attribute heads' loss")
+    p.add_argument("--shapes", type=int, default=6000)
     p.add_argument("--views", type=int, default=2)
     p.add_argument("--res", type=int, default=128)
     p.add_argument("--spp", type=int, default=4)
@@ -255,11 +381,17 @@ def main():
     p.add_argument("--eval-every", type=int, default=500)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--camera", choices=("reference", "framed", "mixed"), default="mixed",
+    p.add_argument("--camera", choices=("reference", "framed", "mixed"), default="framed",
                    help="camera distances: the deformation's, framed to the shape, or half and half")
     p.add_argument("--out", default="mideform/weights")
     p.add_argument("--cache", help="npz file to keep the rendered data set in (reused when settings match)")
-    train(p.parse_args())
+    p.add_argument("--report-only", action="store_true",
+                   help="only score the weights already in --out and write bundled.md / training_curve.png")
+    args = p.parse_args()
+    if args.report_only:
+        report(Path(args.out))
+    else:
+        train(args)
 
 
 if __name__ == "__main__":
