@@ -31,14 +31,15 @@ def run(prompt, out, seed, **settings):
 
 
 def cube_experiment(out, seeds, **settings):
+    """Rows per seed, and the results {seed: V} (the ablation's Jacobian variant reuses them)."""
     V0, F = SOURCE
     before = chamfer_to_cube(V0, F)
-    rows = []
+    rows, results = [], {}
     for s in seeds:
-        V = run("a cube", Path(out) / f"cube_s{s}", s, **settings)
+        V = results[s] = run("a cube", Path(out) / f"cube_s{s}", s, **settings)
         after = chamfer_to_cube(V, F)
         rows.append({"seed": s, "before": before, "after": after, "reduction_%": 100 * (1 - after / before)})
-    return rows
+    return rows, results
 
 
 def proportion_experiment(out, seeds, word, **settings):
@@ -51,15 +52,20 @@ def proportion_experiment(out, seeds, word, **settings):
     return rows
 
 
-def ablation_experiment(out, seeds, **settings):
+def ablation_experiment(out, seeds, jacobian_results=None, **settings):
+    """'a cube' with Jacobians (reusing ``jacobian_results`` {seed: V} where given), vertices, no VC."""
     V0, F = SOURCE
     rows = []
     for variant, extra in (("jacobians", {}), ("vertices", {"param": "vertices"}), ("no-vc", {"vc": False})):
         for s in seeds:
-            V = run("a cube", Path(out) / f"abl_{variant}_s{s}", s, **extra, **settings)
+            if variant == "jacobians" and jacobian_results and s in jacobian_results:
+                V = jacobian_results[s]
+            else:
+                V = run("a cube", Path(out) / f"abl_{variant}_s{s}", s, **extra, **settings)
             si = self_intersections(V, F)
             rows.append({"variant": variant, "seed": s, "self_intersecting_faces_%": 100 * si["face_ratio"],
-                         "intersecting_pairs": si["pairs"], "chamfer_to_cube": chamfer_to_cube(V, F)})
+                         "intersecting_pairs": si["pairs"], "chamfer_to_cube": chamfer_to_cube(V, F),
+                         "chamfer_reduction_%": 100 * (1 - chamfer_to_cube(V, F) / chamfer_to_cube(V0, F))})
     return rows
 
 
@@ -80,8 +86,9 @@ def main():
     a = p.parse_args()
     settings = {"iters": a.iters} if a.iters else {}
     todo = a.only or ["cube", "tall", "flat", "ablation"]
+    cube_results = None
     if "cube" in todo:
-        rows = cube_experiment(a.out, a.seeds, **settings)
+        rows, cube_results = cube_experiment(a.out, a.seeds, **settings)
         print("\n'a cube': Chamfer distance to a cube of the same volume\n" + table(rows))
         print(f"mean reduction {np.mean([r['reduction_%'] for r in rows]):.1f} %")
     for word in ("tall", "flat"):
@@ -89,7 +96,7 @@ def main():
             rows = proportion_experiment(a.out, a.seeds, word, **settings)
             print(f"\n'a {word} sphere': height/width\n" + table(rows))
     if "ablation" in todo:
-        print("\nablations on 'a cube'\n" + table(ablation_experiment(a.out, a.seeds, **settings)))
+        print("\nablations on 'a cube'\n" + table(ablation_experiment(a.out, a.seeds, cube_results, **settings)))
 
 
 if __name__ == "__main__":

@@ -181,10 +181,10 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--vc-views", type=int)
     s.add_argument("--compare-vc", action="store_true", help="run with and without view consistency")
 
-    s = sub.add_parser("demo", help="the README's main job: deform a procedural sphere into 'a cube', offline")
+    s = sub.add_parser("demo", help="the README's main job: deform a procedural sphere into 'a tall sphere', offline")
     s.add_argument("--out", default="out/demo")
     s.add_argument("--shape", default="sphere", help="procedural source mesh (sphere: 1,280 faces; cube: 768)")
-    s.add_argument("--prompt", default="a cube")
+    s.add_argument("--prompt", default="a tall sphere")
     s.add_argument("--base-prompt", default="a sphere")
     s.add_argument("--iters", type=int)
     s.add_argument("--seed", type=int, default=0)

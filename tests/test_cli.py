@@ -102,14 +102,17 @@ def test_broken_scene_xml_is_one_line(capsys, tmp_path, sphere_obj):
     assert scene.read_text() == "<scene version='3.0.0'><sensor"
 
 
-def test_demo_writes_mesh_report_and_previews(capsys, tmp_path, monkeypatch):
-    import mideform.cli as cli
-
-    # the demo's renders at test size: same code path, smaller images
-    real = cli.render_previews
-    monkeypatch.setattr(cli, "render_previews", lambda mesh, out, *a, **k: real(mesh, out, res=24, spp=1))
-    code, out, _ = run_cli(capsys, "demo", "--out", tmp_path / "demo")
+def test_demo_deforms_a_sphere_offline_and_runs_again(capsys, tmp_path, monkeypatch):
+    """The README's main job with the shipped bundled encoder (few iterations here); no network."""
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.delenv("MIDEFORM_ALLOW_DOWNLOAD", raising=False)
+    code, out, _ = run_cli(capsys, "demo", "--out", tmp_path / "demo", "--iters", "2", "--quiet")
     assert code == 0
-    assert (tmp_path / "demo" / "sphere.obj").is_file()
-    assert (tmp_path / "demo" / "renders" / "preview.png").is_file()
-    assert '"vertices": 2562' in out
+    summary = json.loads(out[: out.rindex("}") + 1])
+    assert summary["iterations"] == 2 and summary["encoder"]["name"] == "bundled"
+    for name in ("result.obj", "result_colors.ply", "figures/turntable.gif", "figures/side_by_side.png",
+                 "figures/losses.png", "renders/result_front.png"):
+        assert (tmp_path / "demo" / name).is_file(), name
+    before = (tmp_path / "demo" / "result.obj").read_bytes()
+    code, _, _ = run_cli(capsys, "demo", "--out", tmp_path / "demo", "--iters", "2", "--quiet")
+    assert code == 0 and (tmp_path / "demo" / "result.obj").read_bytes() == before

@@ -172,6 +172,8 @@ def test_scene_xml_input(tmp_path, mesh_with_unreferenced):
         (["--prompt", "a cube", "--encoder", "ViT-Nope-1"], "ViT-Nope-1"),
         (["--prompt", "a cube", "--encoder", "ViT-B-32:openai"], "not on this machine"),
         (["--prompt", "a cube", "--iters", "0"], "iters"),
+        (["--prompt", "a cube", "--encoder", "bundled", "--vc-stride", "12"], "patch strides 16, 8, 4, 2, 1, got 12"),
+        (["--prompt", "a cube", "--vc-stride", "40"], "stride must be an int in 1..16"),
         (["--prompt", "a cube", "--preset", "fast"], "unknown preset"),
     ],
 )
@@ -208,3 +210,18 @@ def test_top_level_deform_is_the_run_function():
     import mideform.run
 
     assert mideform.deform is mideform.run.deform
+
+
+def test_framed_cameras_fill_the_view_and_bad_camera_mode_is_refused(tmp_path, mesh_with_unreferenced):
+    from mideform.cameras import sample_cameras
+    from mideform.config import ConfigError, resolve_config
+
+    rng = np.random.default_rng(0)
+    for cam in sample_cameras(rng, 50, extent=2.0, framed=True):
+        half_width = np.tan(np.radians(cam.fov) / 2) * (cam.distance - 2.0)  # at the shape's near side
+        assert 0.85 <= half_width / 2.0 <= 1.35
+    assert resolve_config("demo").cameras == "framed" and resolve_config("cpu").cameras == "reference"
+    with pytest.raises(ConfigError, match="cameras='close'"):
+        deform(mesh_with_unreferenced, "a cube", None, tmp_path / "o", images=False, cameras="close", **TINY)
+    s = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "f", images=False, cameras="framed", **TINY)
+    assert s["iterations"] == 4

@@ -1,0 +1,46 @@
+"""The whole pipeline does what it should, with the shipped bundled encoder (a short version of
+``benchmarks/quality.py``; the full one runs 3 seeds at the demo preset's length)."""
+import numpy as np
+import pytest
+
+from mideform.mesh import load_mesh
+from mideform.metrics import aspect_ratio, chamfer_to_cube, self_intersections
+from mideform.run import deform
+from mideform.shapes import icosphere
+
+SOURCE = icosphere(3)  # 1,280 faces
+ITERS = 60  # of the demo preset's 150; the thresholds below are about half the full run's effect
+SHORT = dict(preset="demo", iters=ITERS, progress=False, images=False)
+CUBE_MIN_REDUCTION = 0.15  # Chamfer distance to a cube of the same volume
+PROPORTION_MIN = 1.15  # height/width ratio, up for "tall", down for "flat"
+
+
+def _run(tmp_path, prompt, name, **settings):
+    deform(SOURCE, prompt, "a sphere", tmp_path / name, **dict(SHORT, **settings))
+    return load_mesh(tmp_path / name / "result.obj").V
+
+
+@pytest.fixture(scope="module")
+def cube_result(tmp_path_factory):
+    return _run(tmp_path_factory.mktemp("q"), "a cube", "cube")
+
+
+@pytest.mark.xfail(strict=True, reason="known gap: with the bundled encoder 'a cube' makes the sphere taller and "
+                   "pointed, not cubic (benchmarks/quality.py: Chamfer to a cube +11 % over 3 seeds)")
+def test_a_cube_moves_the_sphere_towards_a_cube(cube_result):
+    V0, F = SOURCE
+    reduction = 1 - chamfer_to_cube(cube_result, F) / chamfer_to_cube(V0, F)
+    assert reduction > CUBE_MIN_REDUCTION, f"Chamfer to a cube reduced by only {100 * reduction:.1f} %"
+
+
+@pytest.mark.parametrize("word, sign", [("tall", 1), ("flat", -1)])
+def test_tall_and_flat_change_the_proportions(tmp_path, word, sign):
+    V = _run(tmp_path, f"a {word} sphere", word)
+    ratio = aspect_ratio(V) / aspect_ratio(SOURCE[0])
+    assert np.log(ratio) * sign > np.log(PROPORTION_MIN), f"'a {word} sphere': height/width ×{ratio:.3f}"
+
+
+def test_jacobians_fold_fewer_faces_than_vertex_offsets(tmp_path, cube_result):
+    F = SOURCE[1]
+    V_vertices = _run(tmp_path, "a cube", "vertices", param="vertices")
+    assert self_intersections(cube_result, F)["face_ratio"] < self_intersections(V_vertices, F)["face_ratio"]
