@@ -15,7 +15,8 @@ from pathlib import Path
 TINY = os.environ.get("MIDEFORM_NOTEBOOK_TINY") == "1"  # the test suite runs notebooks at tiny settings
 OUT = Path(os.environ.get("MIDEFORM_NOTEBOOK_OUT", "out/notebooks"))
 PRESET = "tiny" if TINY else "demo"
-ENCODER = "tiny" if TINY else "auto"  # auto: CLIP ViT-B/32 if its weights are here, else the bundled model
+# tiny settings still use the shipped bundled model; auto: CLIP ViT-B/32 if its weights are here, else bundled
+ENCODER = "bundled" if TINY else "auto"
 print("tiny settings" if TINY else "full settings", "->", OUT)'''
 
 QUICKSTART = [
