@@ -40,7 +40,9 @@ def test_tall_and_flat_change_the_proportions(tmp_path, word, sign):
     assert np.log(ratio) * sign > np.log(PROPORTION_MIN), f"'a {word} sphere': height/width ×{ratio:.3f}"
 
 
-def test_jacobians_fold_fewer_faces_than_vertex_offsets(tmp_path, cube_result):
+def test_jacobians_fold_fewer_faces_than_vertex_offsets(tmp_path):
+    """At the demo's full 150 iterations: after 60, vertex offsets had sometimes not folded yet."""
     F = SOURCE[1]
-    V_vertices = _run(tmp_path, "a cube", "vertices", param="vertices")
-    assert self_intersections(cube_result, F)["face_ratio"] < self_intersections(V_vertices, F)["face_ratio"]
+    V_jacobians = _run(tmp_path, "a cube", "jacobians", iters=150)
+    V_vertices = _run(tmp_path, "a cube", "vertices", param="vertices", iters=150)
+    assert self_intersections(V_jacobians, F)["face_ratio"] < self_intersections(V_vertices, F)["face_ratio"]
