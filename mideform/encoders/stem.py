@@ -71,8 +71,3 @@ class ConvStem(nn.Module):
         if isinstance(stride, bool) or not isinstance(stride, int) or stride not in strides:
             raise EncoderError(f"this encoder's convolutional stem takes patch strides "
                                f"{', '.join(map(str, strides))}, got {stride!r}")
-
-    @property
-    def weight(self) -> torch.Tensor:
-        """The first layer's weight: its dtype and device stand for the stem's (open_clip reads conv1.weight)."""
-        return self.convs[0].weight
