@@ -162,7 +162,7 @@ def retrieval(enc: ClipEncoder, imgs, labels, captions) -> dict:
     return out
 
 
-def _load_or_render(args, train_c, held_c) -> dict:
+def _load_or_render(args, train_c) -> dict:
     """The rendered data set, from ``--cache`` if it was made with the same settings."""
     key = {k: getattr(args, k) for k in ("shapes", "views", "res", "spp", "held_out", "held_out_instances", "seed",
                                          "camera")}
@@ -173,16 +173,9 @@ def _load_or_render(args, train_c, held_c) -> dict:
                 return {k: z[k] for k in z.files if k != "key"}
     imgs, labels = make_images(train_c, args.shapes, args.views, args.res, args.spp, args.seed, "render train",
                                args.camera)
-    ev_seen, ev_seen_lab = make_images(train_c, 0, 1, args.res, args.spp, args.seed + 1, "render eval (seen captions)",
-                                       args.camera)
-    ev_held, ev_held_lab = [], []
-    for rep in range(args.held_out_instances):
-        a, b = make_images(held_c, 0, 1, args.res, args.spp, args.seed + 2 + rep, f"render eval (held out) {rep + 1}",
-                           args.camera)
-        ev_held.append(a)
-        ev_held_lab.append(b)
-    data = dict(imgs=imgs, labels=labels, ev_seen=ev_seen, ev_seen_lab=ev_seen_lab,
-                ev_held=np.concatenate(ev_held), ev_held_lab=np.concatenate(ev_held_lab))
+    evals = _eval_sets(vars(args))
+    (ev_seen, ev_seen_lab), (ev_held, ev_held_lab) = evals["seen_captions_new_shapes"], evals["held_out_captions"]
+    data = dict(imgs=imgs, labels=labels, ev_seen=ev_seen, ev_seen_lab=ev_seen_lab, ev_held=ev_held, ev_held_lab=ev_held_lab)
     if cache is not None:
         np.savez(cache, key=json.dumps(key), **data)
     return data
@@ -195,7 +188,7 @@ def train(args):
     train_c, held_c = split_combos(args.held_out, args.seed)
     train_caps = [c[3] for c in train_c]
     held_caps = [c[3] for c in held_c]
-    data = _load_or_render(args, train_c, held_c)
+    data = _load_or_render(args, train_c)
     imgs, labels = data["imgs"], data["labels"]
     ev_seen, ev_seen_lab = data["ev_seen"], data["ev_seen_lab"]
     ev_held, ev_held_lab = data["ev_held"], data["ev_held_lab"]
