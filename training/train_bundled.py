@@ -272,7 +272,7 @@ def train(args):
 
 
 def _eval_sets(settings: dict) -> dict:
-    """The evaluation renders of a run with these settings (the same seeds as in ``_load_or_render``)."""
+    """The evaluation renders of a run with these settings (fixed seeds; ``_load_or_render`` caches them)."""
     train_c, held_c = split_combos(settings["held_out"], settings["seed"])
     args = (settings["res"], settings["spp"])
     seen = make_images(train_c, 0, 1, *args, settings["seed"] + 1, "render eval (seen captions)", settings["camera"])
