@@ -107,22 +107,50 @@ def torus(n_major: int = 48, n_minor: int = 24, R: float = 0.7, r: float = 0.3):
     return V.reshape(-1, 3), F.astype(np.int64)
 
 
-def _base(family: str, P: np.ndarray) -> np.ndarray:
-    """Map unit-sphere points P (n,3) to a family's surface (about [-1,1]³, y up)."""
+def _pnorm(A: np.ndarray, p: float) -> np.ndarray:
+    """Row-wise p-norm of |A| (n,k) -> (n,1); p = inf is the max."""
+    A = np.abs(A)
+    if np.isinf(p):
+        return A.max(axis=1, keepdims=True)
+    m = A.max(axis=1, keepdims=True)  # scaled, so that large p does not overflow
+    return m * ((A / np.maximum(m, 1e-12)) ** p).sum(axis=1, keepdims=True) ** (1 / p)
+
+
+ROUNDNESS = (4.0, 40.0)  # range of the superellipsoid exponent of rounded edges (inf: sharp)
+ROUNDED = 2 / 3  # default share of flat-faced shapes whose edges are rounded
+
+
+def _roundness(rng: np.random.Generator, rounded: float) -> float:
+    """Edge sharpness of a flat-faced shape: with probability ``rounded`` an exponent log-uniform
+    in ROUNDNESS (4: well rounded, 40: nearly sharp), else sharp (inf). rounded=0 draws nothing
+    from rng, so the shapes are exactly those made before edges could be rounded."""
+    if rounded <= 0 or rng.random() >= rounded:
+        return np.inf
+    return float(np.exp(rng.uniform(*np.log(ROUNDNESS))))
+
+
+def _base(family: str, P: np.ndarray, p: float = np.inf) -> np.ndarray:
+    """Map unit-sphere points P (n,3) to a family's surface (about [-1,1]³, y up).
+
+    p : exponent of the superellipsoid that box, cylinder, pyramid and cone are made of; inf gives
+    sharp edges, smaller values round them (2 would be the sphere). Renders of rounded boxes teach
+    the bundled model that the shapes between a sphere and a cube are cube-like too, so "a cube"
+    pulls a sphere towards one step by step.
+    """
     x, y, z = P.T
     rxz = np.hypot(x, z)
     if family == "sphere":
         return P.copy()
-    if family == "box":
-        return P / np.abs(P).max(axis=1, keepdims=True)
-    cyl = P / np.maximum(np.abs(y), rxz)[:, None]  # radius 1, height 2, flat caps
+    if family in ("box", "pyramid"):
+        b = P / _pnorm(P, p)
+        if family == "box":
+            return b
+        return b * np.c_[(1 - b[:, 1]) / 2, np.ones(len(P)), (1 - b[:, 1]) / 2]
+    cyl = P / _pnorm(np.c_[y, rxz], p)  # radius 1, height 2, flat caps
     if family == "cylinder":
         return cyl
     if family == "cone":
         return cyl * np.c_[(1 - cyl[:, 1]) / 2, np.ones(len(P)), (1 - cyl[:, 1]) / 2]
-    if family == "pyramid":
-        b = P / np.abs(P).max(axis=1, keepdims=True)
-        return b * np.c_[(1 - b[:, 1]) / 2, np.ones(len(P)), (1 - b[:, 1]) / 2]
     if family == "capsule":
         Q = P * 0.5
         Q[:, 1] += 0.5 * np.sign(y)
@@ -177,11 +205,12 @@ def _size(kind: str, V: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def attributed_shape(family: str, size: str | None = None, modifier: str | None = None,
-                     rng: np.random.Generator | None = None, subdivisions: int = 4):
+                     rng: np.random.Generator | None = None, subdivisions: int = 4, rounded: float = ROUNDED):
     """A shape of ``family`` with an optional size (``SIZES``) and modifier (``DEFORMS`` or ``SURFACES``).
 
-    Surface detail, then the deformation, then the size, then a random rotation about y;
-    normalised to bbox centre 0, longest side 2. Returns (V (n,3), F (m,3)).
+    Box, cylinder, cone and pyramid get rounded edges with probability ``rounded``; then surface
+    detail, the deformation, the size and a random rotation about y; normalised to bbox centre 0,
+    longest side 2. Returns (V (n,3), F (m,3)).
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     if family == "torus":
@@ -189,7 +218,7 @@ def attributed_shape(family: str, size: str | None = None, modifier: str | None 
         P = V - np.c_[0.7 * np.cos(np.arctan2(V[:, 2], V[:, 0])), np.zeros(len(V)), 0.7 * np.sin(np.arctan2(V[:, 2], V[:, 0]))]
     else:
         P, F = icosphere(subdivisions)
-        V = _base(family, P)
+        V = _base(family, P, _roundness(rng, rounded) if family in ("box", "cylinder", "cone", "pyramid") else np.inf)
     if modifier in SURFACES:
         V = _surface(modifier, V, P, rng)
     elif modifier in DEFORMS:

@@ -42,6 +42,25 @@ def test_size_attributes_change_proportions():
     assert flat[1] / flat[[0, 2]].max() < 0.55
 
 
+def test_rounded_edges_lie_between_sphere_and_box():
+    from mideform.metrics import chamfer_to_cube
+
+    rng = np.random.default_rng(3)
+    P, F = icosphere(3)
+    sharp = attributed_shape("box", rng=np.random.default_rng(0), subdivisions=3, rounded=0)[0]
+    # rounded=0 draws nothing from the generator: same shape as before edges could be rounded
+    a, b = np.random.default_rng(5), np.random.default_rng(5)
+    attributed_shape("box", rng=a, subdivisions=2, rounded=0)
+    b.uniform(0, 2 * np.pi)
+    assert a.random() == b.random()
+    rounded = [attributed_shape("box", rng=rng, subdivisions=3, rounded=1.0)[0] for _ in range(4)]
+    sphere, box = chamfer_to_cube(P, F), chamfer_to_cube(sharp, F)
+    assert box < 0.02  # sharp: a cube (turned about y; the metric tries yaws 5° apart)
+    for V in rounded:
+        assert box < chamfer_to_cube(V, F) < sphere
+    assert np.ptp([chamfer_to_cube(V, F) for V in rounded]) > 0.005  # the roundness varies
+
+
 def test_captions():
     assert caption("box") == "a cube"
     assert caption("box", "tall", "twisted") == "a tall twisted box"
