@@ -111,13 +111,14 @@ def aspect_ratio(V) -> float:
 
 
 def chamfer_to_cube(V, F, n: int = 5000, yaw_steps: int = 18) -> float:
-    """Chamfer distance to an axis-aligned cube of the same volume centred on the mesh centroid,
-    minimised over rotations about y (0..90°): how cube-like a shape is, whatever its yaw."""
+    """Chamfer distance between the mesh scaled to unit volume and an axis-aligned unit cube centred
+    on its surface centroid, minimised over rotations about y (0..90°): how cube-like a shape is,
+    whatever its size and yaw (a sphere scores about 0.12, a cube about 0)."""
     from .shapes import cube
 
     V = np.asarray(V, dtype=np.float64)
-    side = volume(V, F) ** (1.0 / 3.0)
-    C, CF = cube(3, size=side)
+    V = V / volume(V, F) ** (1.0 / 3.0)  # size-free: a deformation that only grows is no closer
+    C, CF = cube(3, size=1.0)
     centre = sample_surface(V, F, 20000).mean(0)
     best = np.inf
     for a in np.linspace(0, np.pi / 2, yaw_steps, endpoint=False):

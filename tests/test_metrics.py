@@ -46,7 +46,9 @@ def test_chamfer_volume_proportions():
     assert volume(C, CF) == pytest.approx(8.0, rel=1e-9)
     assert volume(V, F) == pytest.approx(4 / 3 * np.pi, rel=0.02)
     assert aspect_ratio(V * [1, 3, 1]) == pytest.approx(3.0)
-    assert chamfer_to_cube(C * 0.7, CF) < 0.03 < 0.15 < chamfer_to_cube(V, F)
+    assert chamfer_to_cube(C * 0.7, CF) < 0.01 < 0.1 < chamfer_to_cube(V, F)
+    # size-free: growing a sphere does not bring it closer to (or further from) a cube
+    assert chamfer_to_cube(3 * V, F) == pytest.approx(chamfer_to_cube(V, F), rel=0.05)
 
 
 def test_metrics_cli(tmp_path, capsys):
