@@ -2,6 +2,11 @@
 
     python training/train_bundled.py [--steps 4000] [--shapes 6000] [--out mideform/weights]
 
+The shipped weights come from two runs (``bundled.md`` lists both commands): 4,000 steps on shapes
+with sharp edges only (``--rounded 0``), then 600 steps from those weights (``--init``) on shapes of
+which two thirds of the flat-faced ones have rounded edges. The first model alone scored rounded
+boxes *below* the sphere for "a cube", so "a cube" could not pull a sphere towards one gradually.
+
 Data: shapes from ``mideform.shapes.attributed_shape`` (7 families × size × deformation/surface
 attributes), rendered by mideform's own renderer with the random cameras (``--camera framed``: as
 ``mideform deform --cameras framed`` and the demo preset), lights and backgrounds that deformation
@@ -36,7 +41,7 @@ from mideform.cameras import sample_cameras
 from mideform.encoders.clip import ClipEncoder
 from mideform.outputs import to_uint8
 from mideform.render import Renderer
-from mideform.shapes import DEFORMS, FAMILIES, SIZES, SURFACES, attributed_shape, caption, icosphere, torus
+from mideform.shapes import DEFORMS, FAMILIES, ROUNDED, SIZES, SURFACES, attributed_shape, caption, icosphere, torus
 
 MODEL_CONFIG = {
     "embed_dim": 128,
@@ -71,10 +76,11 @@ def split_combos(n_held_out: int, seed: int):
 class ShapeRenderer:
     """Renders attributed shapes: one scene per topology (icosphere-mapped families, torus)."""
 
-    def __init__(self, res: int, spp: int, camera: str = "framed"):
+    def __init__(self, res: int, spp: int, camera: str = "framed", rounded: float = ROUNDED):
         self.sphere = Renderer(*icosphere(4), res=res, spp=spp)
         self.torus = Renderer(*torus(), res=res, spp=spp)
         self.camera = camera
+        self.rounded = rounded
 
     def cameras(self, rng, n_views: int):
         """The deformation's random cameras (``sample_cameras``): 'framed' as ``--cameras framed``
@@ -85,7 +91,7 @@ class ShapeRenderer:
 
     def render(self, combo, rng, n_views: int) -> list[np.ndarray]:
         fam, size, mod, _ = combo
-        V, _ = attributed_shape(fam, size, mod, rng)
+        V, _ = attributed_shape(fam, size, mod, rng, rounded=self.rounded)
         r = self.torus if fam == "torus" else self.sphere
         Vt = torch.tensor(V, dtype=torch.float32)
         imgs = []
@@ -95,10 +101,10 @@ class ShapeRenderer:
         return imgs
 
 
-def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="framed"):
+def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="framed", rounded=ROUNDED):
     """(images (N,res,res,3) uint8, caption index (N,)) for n_shapes shapes drawn from combo_list."""
     rng = np.random.default_rng(seed)
-    sr = ShapeRenderer(res, spp, camera)
+    sr = ShapeRenderer(res, spp, camera, rounded)
     imgs, labels = [], []
     picks = rng.integers(len(combo_list), size=n_shapes) if n_shapes > len(combo_list) else np.arange(len(combo_list))
     for k in tqdm(picks, desc=desc, unit="shape"):
@@ -165,14 +171,14 @@ def retrieval(enc: ClipEncoder, imgs, labels, captions) -> dict:
 def _load_or_render(args, train_c) -> dict:
     """The rendered data set, from ``--cache`` if it was made with the same settings."""
     key = {k: getattr(args, k) for k in ("shapes", "views", "res", "spp", "held_out", "held_out_instances", "seed",
-                                         "camera")}
+                                         "camera", "rounded")}
     cache = Path(args.cache) if args.cache else None
     if cache is not None and cache.is_file():
         with np.load(cache, allow_pickle=False) as z:
             if json.loads(str(z["key"])) == key:
                 return {k: z[k] for k in z.files if k != "key"}
     imgs, labels = make_images(train_c, args.shapes, args.views, args.res, args.spp, args.seed, "render train",
-                               args.camera)
+                               args.camera, args.rounded)
     evals = _eval_sets(vars(args))
     (ev_seen, ev_seen_lab), (ev_held, ev_held_lab) = evals["seen_captions_new_shapes"], evals["held_out_captions"]
     data = dict(imgs=imgs, labels=labels, ev_seen=ev_seen, ev_seen_lab=ev_seen_lab, ev_held=ev_held, ev_held_lab=ev_held_lab)
@@ -194,7 +200,8 @@ def train(args):
     ev_held, ev_held_lab = data["ev_held"], data["ev_held_lab"]
     t_data = time.time() - t0
 
-    enc = ClipEncoder("bundled", None, config=MODEL_CONFIG, seed=args.seed)
+    init = _init_record(args.init) if args.init else None  # read before --out's files are replaced
+    enc = ClipEncoder("bundled", args.init, config=MODEL_CONFIG, seed=args.seed)
     model = enc.model
     model.requires_grad_(True)
     model.train()  # BatchNorm of the stem uses batch statistics while training
@@ -265,19 +272,51 @@ def train(args):
         "time_s": {"data": round(t_data, 1), "train": round(t_train, 1)},
         "torch": torch.__version__,
     }
+    if init is not None:
+        meta["init"] = init
     (out / "bundled.json").write_text(json.dumps(meta, indent=1) + "\n")
     print(f"wrote {out / 'bundled.safetensors'} ({(out / 'bundled.safetensors').stat().st_size / 1e6:.1f} MB) "
           f"and {out / 'bundled.json'}; data {t_data:.0f} s, training {t_train:.0f} s")
     return report(out, {"held_out_captions": (ev_held, ev_held_lab), "seen_captions_new_shapes": (ev_seen, ev_seen_lab)})
 
 
+def _init_record(path: str) -> dict:
+    """What a run started from (``--init``): the weights' hash and their own run's settings, scores
+    and times (from the bundled.json beside them), so that the chain of runs can be repeated."""
+    import hashlib
+
+    path = Path(path)
+    if not path.is_file():
+        raise SystemExit(f"--init {path}: no such weights file")
+    rec = {"weights": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    meta_path = path.with_suffix(".json")
+    if meta_path.is_file():
+        prev = json.loads(meta_path.read_text())
+        rec.update({k: prev[k] for k in ("settings", "scores_shipped", "time_s", "init") if k in prev})
+        if "settings" in rec:
+            rec["settings"].setdefault("rounded", 0.0)  # trained before edges could be rounded
+    return rec
+
+
+def _command(settings: dict) -> str:
+    """The command line of a run's settings."""
+    flags = []
+    for k, v in settings.items():
+        if k in ("cache", "threads", "out", "report_only") or v is None or v is False:
+            continue
+        flags.append(f"--{k.replace('_', '-')}" + ("" if v is True else f" {v:.4g}" if isinstance(v, float) else f" {v}"))
+    return "python training/train_bundled.py " + " ".join(flags)
+
+
 def _eval_sets(settings: dict) -> dict:
     """The evaluation renders of a run with these settings (fixed seeds; ``_load_or_render`` caches them)."""
     train_c, held_c = split_combos(settings["held_out"], settings["seed"])
     args = (settings["res"], settings["spp"])
-    seen = make_images(train_c, 0, 1, *args, settings["seed"] + 1, "render eval (seen captions)", settings["camera"])
+    rounded = settings.get("rounded", 0.0)  # weights trained before edges could be rounded
+    seen = make_images(train_c, 0, 1, *args, settings["seed"] + 1, "render eval (seen captions)", settings["camera"],
+                       rounded)
     held = [make_images(held_c, 0, 1, *args, settings["seed"] + 2 + rep, f"render eval (held out) {rep + 1}",
-                        settings["camera"]) for rep in range(settings["held_out_instances"])]
+                        settings["camera"], rounded) for rep in range(settings["held_out_instances"])]
     return {"held_out_captions": (np.concatenate([h[0] for h in held]), np.concatenate([h[1] for h in held])),
             "seen_captions_new_shapes": seen}
 
@@ -325,12 +364,25 @@ def report(out: Path, eval_sets: dict | None = None) -> dict:
     rows = "\n".join(f"| {name.replace('_', ' ')} | {sc['n_captions']} | {sc['n_images']} | "
                      f"{sc['image_to_text_R@1']:.3f} | {sc['image_to_text_R@5']:.3f} | "
                      f"{sc['text_to_image_R@1']:.3f} | {sc['text_to_image_R@5']:.3f} |" for name, sc in shipped.items())
-    cmd = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in settings.items() if k not in ("cache", "threads") and v is not None)
+    if "init" in meta:  # a run that went on from earlier weights: name the whole chain
+        chain, rec = [], meta
+        while "init" in rec:
+            rec = rec["init"]
+            chain.append(rec)
+        stages = [f"`{_command(r['settings'])}` ({r['time_s']['data']:.0f} s of rendering, {r['time_s']['train']:.0f} s "
+                  "of training)" for r in reversed(chain) if "settings" in r]
+        stages.append(f"`{_command(settings)}` ({meta['time_s']['data']:.0f} s of rendering, "
+                      f"{meta['time_s']['train']:.0f} s of training)")
+        trained = ("Trained in stages, each starting from the weights of the one before:\n\n"
+                   + "\n".join(f"{i + 1}. {st}" for i, st in enumerate(stages)) + "\n\n"
+                   f"on 2 CPU cores (torch {meta['torch']}).")
+    else:
+        trained = (f"Trained by `{_command(settings)}` in {meta['time_s']['data']:.0f} s of rendering and "
+                   f"{meta['time_s']['train']:.0f} s of training on 2 CPU cores (torch {meta['torch']}).")
     md = f"""# The bundled encoder
 
-Trained by `python training/train_bundled.py` ({cmd}) in {meta['time_s']['data']:.0f} s of rendering and
-{meta['time_s']['train']:.0f} s of training on 2 CPU cores (torch {meta['torch']}). Weights: `bundled.safetensors`
-(float16); config, data, settings, the whole training curve and the scores: `bundled.json`.
+{trained} Weights: `bundled.safetensors` (float16); config, data, settings, the whole training curve
+(of the last stage) and the scores: `bundled.json`.
 
 **Model.** An open_clip CLIP: ViT image tower ({meta['model_config']['vision_cfg']}) with a convolutional
 stem ({meta['model_config'].get('conv_stem')}, `mideform/encoders/stem.py`) in place of the patchify layer;
@@ -376,6 +428,10 @@ def main():
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--camera", choices=("reference", "framed", "mixed"), default="framed",
                    help="camera distances: the deformation's, framed to the shape, or half and half")
+    p.add_argument("--rounded", type=float, default=ROUNDED,
+                   help="share of boxes, cylinders, cones and pyramids drawn with rounded edges (0: all sharp)")
+    p.add_argument("--init", help="weights (.safetensors) to start from instead of a random initialisation; "
+                                  "the bundled.json beside them is recorded as the previous stage")
     p.add_argument("--out", default="mideform/weights")
     p.add_argument("--cache", help="npz file to keep the rendered data set in (reused when settings match)")
     p.add_argument("--report-only", action="store_true",
