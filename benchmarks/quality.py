@@ -1,9 +1,9 @@
 """Does the whole pipeline do what it should? Deformations with the bundled encoder, measured.
 
-    python benchmarks/quality.py [--seeds 0 1 2] [--iters N] [--out out/quality]
+    python benchmarks/quality.py [--seeds 0 1 2] [--iters N] [--out out/quality] [--resume]
 
 For each seed, with ``--preset demo`` on a 1,280-face icosphere:
-- "a cube": Chamfer distance to a cube of the same volume, before and after (reduction %);
+- "a cube": Chamfer distance to a unit cube (the mesh scaled to unit volume), before and after (reduction %);
 - "a tall sphere" / "a flat sphere": height/width ratio, before and after;
 - ablations on "a cube": Jacobians vs ``--param vertices`` (self-intersecting faces), default vs
   ``--no-vc``.
@@ -24,9 +24,13 @@ from mideform.shapes import icosphere
 SOURCE = icosphere(3)
 
 
+RESUME = False  # --resume: reuse the finished runs in --out (same settings), continue interrupted ones
+
+
 def run(prompt, out, seed, **settings):
     """Deform the source sphere; returns the result's vertices (unit frame = the sphere's)."""
-    deform(SOURCE, prompt, "a sphere", out, preset="demo", seed=seed, progress=False, images=False, **settings)
+    deform(SOURCE, prompt, "a sphere", out, preset="demo", seed=seed, progress=False, images=False, resume=RESUME,
+           **settings)
     return load_mesh(Path(out) / "result.obj").V
 
 
@@ -83,13 +87,16 @@ def main():
     p.add_argument("--iters", type=int)
     p.add_argument("--out", default="out/quality")
     p.add_argument("--only", choices=("cube", "tall", "flat", "ablation"), nargs="+")
+    p.add_argument("--resume", action="store_true", help="reuse finished runs in --out made with the same settings")
     a = p.parse_args()
+    global RESUME
+    RESUME = a.resume
     settings = {"iters": a.iters} if a.iters else {}
     todo = a.only or ["cube", "tall", "flat", "ablation"]
     cube_results = None
     if "cube" in todo:
         rows, cube_results = cube_experiment(a.out, a.seeds, **settings)
-        print("\n'a cube': Chamfer distance to a cube of the same volume\n" + table(rows))
+        print("\n'a cube': Chamfer distance to a unit cube, the mesh scaled to unit volume\n" + table(rows))
         print(f"mean reduction {np.mean([r['reduction_%'] for r in rows]):.1f} %")
     for word in ("tall", "flat"):
         if word in todo:

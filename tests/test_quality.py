@@ -9,9 +9,9 @@ from mideform.run import deform
 from mideform.shapes import icosphere
 
 SOURCE = icosphere(3)  # 1,280 faces
-ITERS = 60  # of the demo preset's 150; the thresholds below are about half the full run's effect
+ITERS = 60  # of the demo preset's 200; the thresholds below are about half the full run's effect
 SHORT = dict(preset="demo", iters=ITERS, progress=False, images=False)
-CUBE_MIN_REDUCTION = 0.15  # Chamfer distance to a cube of the same volume
+CUBE_MIN_REDUCTION = 0.15  # Chamfer distance to a unit cube, the mesh scaled to unit volume
 PROPORTION_MIN = 1.15  # height/width ratio, up for "tall", down for "flat"
 
 
@@ -25,8 +25,6 @@ def cube_result(tmp_path_factory):
     return _run(tmp_path_factory.mktemp("q"), "a cube", "cube")
 
 
-@pytest.mark.xfail(strict=True, reason="known gap: with the bundled encoder 'a cube' makes the sphere taller and "
-                   "pointed, not cubic (benchmarks/quality.py: Chamfer to a cube +11 % over 3 seeds)")
 def test_a_cube_moves_the_sphere_towards_a_cube(cube_result):
     V0, F = SOURCE
     reduction = 1 - chamfer_to_cube(cube_result, F) / chamfer_to_cube(V0, F)
@@ -41,8 +39,9 @@ def test_tall_and_flat_change_the_proportions(tmp_path, word, sign):
 
 
 def test_jacobians_fold_fewer_faces_than_vertex_offsets(tmp_path):
-    """At the demo's full 150 iterations: after 60, vertex offsets had sometimes not folded yet."""
+    """At 100 iterations: vertex offsets fold faces from about the 25th (0.4 % of them, seed 0; 4 %
+    at 100); at 60 of lr 0.01 (the demo's earlier rate) they sometimes had not folded yet."""
     F = SOURCE[1]
-    V_jacobians = _run(tmp_path, "a cube", "jacobians", iters=150)
-    V_vertices = _run(tmp_path, "a cube", "vertices", param="vertices", iters=150)
+    V_jacobians = _run(tmp_path, "a cube", "jacobians", iters=100)
+    V_vertices = _run(tmp_path, "a cube", "vertices", param="vertices", iters=100)
     assert self_intersections(V_jacobians, F)["face_ratio"] < self_intersections(V_vertices, F)["face_ratio"]
