@@ -24,13 +24,9 @@ from mideform.shapes import icosphere
 SOURCE = icosphere(3)
 
 
-RESUME = False  # --resume: reuse the finished runs in --out (same settings), continue interrupted ones
-
-
 def run(prompt, out, seed, **settings):
     """Deform the source sphere; returns the result's vertices (unit frame = the sphere's)."""
-    deform(SOURCE, prompt, "a sphere", out, preset="demo", seed=seed, progress=False, images=False, resume=RESUME,
-           **settings)
+    deform(SOURCE, prompt, "a sphere", out, preset="demo", seed=seed, progress=False, images=False, **settings)
     return load_mesh(Path(out) / "result.obj").V
 
 
@@ -89,9 +85,9 @@ def main():
     p.add_argument("--only", choices=("cube", "tall", "flat", "ablation"), nargs="+")
     p.add_argument("--resume", action="store_true", help="reuse finished runs in --out made with the same settings")
     a = p.parse_args()
-    global RESUME
-    RESUME = a.resume
     settings = {"iters": a.iters} if a.iters else {}
+    if a.resume:  # finished runs in --out with the same settings are reused, interrupted ones continued
+        settings["resume"] = True
     todo = a.only or ["cube", "tall", "flat", "ablation"]
     cube_results = None
     if "cube" in todo:
