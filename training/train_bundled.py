@@ -364,15 +364,13 @@ def report(out: Path, eval_sets: dict | None = None) -> dict:
     rows = "\n".join(f"| {name.replace('_', ' ')} | {sc['n_captions']} | {sc['n_images']} | "
                      f"{sc['image_to_text_R@1']:.3f} | {sc['image_to_text_R@5']:.3f} | "
                      f"{sc['text_to_image_R@1']:.3f} | {sc['text_to_image_R@5']:.3f} |" for name, sc in shipped.items())
-    if "init" in meta:  # a run that went on from earlier weights: name the whole chain
-        chain, rec = [], meta
-        while "init" in rec:
-            rec = rec["init"]
-            chain.append(rec)
-        stages = [f"`{_command(r['settings'])}` ({r['time_s']['data']:.0f} s of rendering, {r['time_s']['train']:.0f} s "
-                  "of training)" for r in reversed(chain) if "settings" in r]
-        stages.append(f"`{_command(settings)}` ({meta['time_s']['data']:.0f} s of rendering, "
-                      f"{meta['time_s']['train']:.0f} s of training)")
+    runs = [meta]  # this run, then the ones it went on from (--init), newest first
+    while "init" in runs[-1]:
+        runs.append(runs[-1]["init"])
+    runs = [r for r in reversed(runs) if "settings" in r]
+    stages = [f"`{_command(r['settings'])}` ({r['time_s']['data']:.0f} s of rendering, {r['time_s']['train']:.0f} s "
+              "of training)" for r in runs]
+    if len(stages) > 1:
         trained = ("Trained in stages, each starting from the weights of the one before:\n\n"
                    + "\n".join(f"{i + 1}. {st}" for i, st in enumerate(stages)) + "\n\n"
                    f"on 2 CPU cores (torch {meta['torch']}).")
