@@ -21,7 +21,11 @@ from .backend import mitsuba
 from .backgrounds import random_background
 from .cameras import Camera
 
-SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
+_PACKAGE = Path(__file__).resolve().parent
+# a checkout (and an editable install) reads the repository's scenes/; a wheel installs them
+# as mideform/scenes (pyproject.toml's package-dir)
+SCENES_DIR = next((p for p in (_PACKAGE.parent / "scenes", _PACKAGE / "scenes") if (p / "default.xml").is_file()),
+                  _PACKAGE.parent / "scenes")
 DEFAULT_SCENE = SCENES_DIR / "default.xml"
 BACKGROUND_SIZE = (64, 128)
 
