@@ -144,6 +144,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--alpha", type=float, help="weight of the identity regulariser")
     s.add_argument("--beta", type=float, help="weight of the view-consistency loss")
     s.add_argument("--lr", type=float)
+    s.add_argument("--lr-decay", type=float, help="fraction of the run, at its end, over which the step size falls to 0")
     s.add_argument("--param", choices=("jacobians", "vertices"))
     s.add_argument("--cameras", choices=("reference", "framed"),
                    help="random views at the reference's distances, or framed to the mesh (demo preset)")
@@ -223,7 +224,7 @@ def _dispatch(args) -> int:
         from .run import deform
 
         settings = dict(iters=args.iters, views=args.views, res=args.res, spp=args.spp, alpha=args.alpha,
-                        beta=args.beta, lr=args.lr, param=args.param, cameras=args.cameras, vc_stride=args.vc_stride,
+                        beta=args.beta, lr=args.lr, lr_decay=args.lr_decay, param=args.param, cameras=args.cameras, vc_stride=args.vc_stride,
                         vc_views=args.vc_views, scene=args.scene, seed=args.seed, encoder=args.encoder)
         if args.no_vc:
             settings["vc"] = False

@@ -29,6 +29,7 @@ class DeformConfig:
     spp: int = 4  # samples per pixel (image); the silhouette term (sppp) dominates backward cost
     sppp: int = 1  # samples per pixel for silhouette (primary visibility) gradients
     lr: float = 0.0025
+    lr_decay: float = 0.0  # fraction of the run, at its end, over which the step size falls to 0 (cosine)
     w_clip: float = 1.0
     w_delta: float = 1.0
     alpha: float = 0.5  # identity regulariser ‖J − J₀‖²
@@ -62,6 +63,8 @@ class DeformConfig:
                 raise ConfigError(f"{name}={v!r}: must be a finite number >= 0")
         if not self.lr > 0:
             raise ConfigError(f"lr={self.lr!r}: must be > 0")
+        if not isinstance(self.lr_decay, (int, float)) or not 0.0 <= self.lr_decay <= 1.0:
+            raise ConfigError(f"lr_decay={self.lr_decay!r}: must be a fraction of the run in [0, 1]")
         if self.cameras not in ("reference", "framed"):
             raise ConfigError(f"cameras={self.cameras!r}: choose 'reference' or 'framed'")
         if self.param not in ("jacobians", "vertices"):

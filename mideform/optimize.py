@@ -142,9 +142,20 @@ class Deformation:
     def vc_active(self, t: int) -> bool:
         return self.cfg.vc and self.cfg.beta > 0 and self.cfg.views >= 2 and t % self.cfg.vc_every == 0
 
+    def lr_at(self, t: int) -> float:
+        """Step size of iteration t: ``lr`` (halved per rollback), then a cosine fall to 0 over the
+        last ``lr_decay`` of the run, so the result is where the steps settle, not one jittery step."""
+        n, d = self.cfg.iters, self.cfg.lr_decay
+        start = n * (1.0 - d)
+        if d <= 0 or t < start:
+            return self.lr
+        return self.lr * 0.5 * (1.0 + np.cos(np.pi * (t + 1 - start) / (n - start + 1)))
+
     def step(self, t: int) -> StepResult:
         """Iteration t: losses, gradients, one Adam step (rolled back if anything is not finite)."""
         cfg, enc, r = self.cfg, self.encoder, self.renderer
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.lr_at(t)
         timer = _Timer()
         V = self.vertices()
         Vd = V.detach()
@@ -217,7 +228,7 @@ class Deformation:
                 self.param.copy_(saved[0])
             self.optimizer.load_state_dict(saved[1])
             return self._reject(t, values, timer, "parameters")
-        return StepResult(t, values, dict(timer.times), False, self.lr)
+        return StepResult(t, values, dict(timer.times), False, self.lr_at(t))
 
     def _reject(self, t, values, timer, what) -> StepResult:
         """A non-finite step: nothing is applied, the step size is halved."""
@@ -226,7 +237,7 @@ class Deformation:
         for group in self.optimizer.param_groups:
             group["lr"] = self.lr
         values = dict(values, rejected=what)
-        return StepResult(t, values, dict(timer.times), True, self.lr)
+        return StepResult(t, values, dict(timer.times), True, self.lr_at(t))
 
     # --- state for checkpoints ---------------------------------------------------------------------
     def state_dict(self) -> dict:

@@ -146,6 +146,19 @@ def test_non_finite_step_is_rolled_back(tmp_path, mesh_with_unreferenced):
     assert np.isfinite(load_mesh(tmp_path / "nan" / "result.obj").V).all()
 
 
+def test_lr_decay_falls_over_the_last_part_of_the_run(tmp_path, mesh_with_unreferenced):
+    from mideform.config import ConfigError
+
+    deform(mesh_with_unreferenced, "a cube", None, tmp_path / "d", images=False, iters=8, lr_decay=0.5, **TINY)
+    lrs = [json.loads(line)["lr"] for line in (tmp_path / "d" / "log.jsonl").read_text().splitlines()]
+    base = lrs[0]
+    assert lrs[:4] == [base] * 4  # constant until the last half
+    assert all(a > b > 0 for a, b in zip(lrs[3:], lrs[4:]))  # then strictly falling, never 0
+    assert lrs[-1] < 0.2 * base
+    with pytest.raises(ConfigError, match="lr_decay=1.5"):
+        deform(mesh_with_unreferenced, "a cube", None, tmp_path / "bad", images=False, lr_decay=1.5, **TINY)
+
+
 def test_ablations_run(tmp_path, mesh_with_unreferenced):
     s = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "v", param="vertices", vc=False, images=False, **TINY)
     assert "view_consistency" not in s["final_losses"] and s["final_losses"]["identity"] > 0
