@@ -233,9 +233,7 @@ class Deformation:
     def _reject(self, t, values, timer, what) -> StepResult:
         """A non-finite step: nothing is applied, the step size is halved."""
         self.rollbacks += 1
-        self.lr *= 0.5
-        for group in self.optimizer.param_groups:
-            group["lr"] = self.lr
+        self.lr *= 0.5  # step() gives the optimiser lr_at(t) from the next iteration on
         values = dict(values, rejected=what)
         return StepResult(t, values, dict(timer.times), True, self.lr_at(t))
 
@@ -250,5 +248,3 @@ class Deformation:
         self.optimizer.load_state_dict(state["optimizer"])
         self.lr = float(state["lr"])
         self.rollbacks = int(state["rollbacks"])
-        for group in self.optimizer.param_groups:
-            group["lr"] = self.lr
