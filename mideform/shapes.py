@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["icosphere", "cube", "torus", "SHAPES", "make_shape", "FAMILIES", "SIZES", "DEFORMS", "SURFACES",
-           "attributed_shape", "caption"]
+           "FLAT_FACED", "attributed_shape", "caption"]
 
 
 def _icosahedron():
@@ -118,6 +118,7 @@ def _pnorm(A: np.ndarray, p: float) -> np.ndarray:
 
 ROUNDNESS = (4.0, 40.0)  # range of the superellipsoid exponent of rounded edges (inf: sharp)
 ROUNDED = 2 / 3  # default share of flat-faced shapes whose edges are rounded
+FLAT_FACED = ("box", "cylinder", "cone", "pyramid")  # the families whose edges can be rounded
 
 
 def _roundness(rng: np.random.Generator, rounded: float) -> float:
@@ -205,10 +206,12 @@ def _size(kind: str, V: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def attributed_shape(family: str, size: str | None = None, modifier: str | None = None,
-                     rng: np.random.Generator | None = None, subdivisions: int = 4, rounded: float = ROUNDED):
+                     rng: np.random.Generator | None = None, subdivisions: int = 4, rounded: float = ROUNDED,
+                     edges: float | None = None):
     """A shape of ``family`` with an optional size (``SIZES``) and modifier (``DEFORMS`` or ``SURFACES``).
 
-    Box, cylinder, cone and pyramid get rounded edges with probability ``rounded``; then surface
+    Box, cylinder, cone and pyramid get rounded edges with probability ``rounded`` (or, when
+    ``edges`` is given, that superellipsoid exponent: inf is sharp, 4 well rounded); then surface
     detail, the deformation, the size and a random rotation about y; normalised to bbox centre 0,
     longest side 2. Returns (V (n,3), F (m,3)).
     """
@@ -218,7 +221,11 @@ def attributed_shape(family: str, size: str | None = None, modifier: str | None 
         P = V - np.c_[0.7 * np.cos(np.arctan2(V[:, 2], V[:, 0])), np.zeros(len(V)), 0.7 * np.sin(np.arctan2(V[:, 2], V[:, 0]))]
     else:
         P, F = icosphere(subdivisions)
-        V = _base(family, P, _roundness(rng, rounded) if family in ("box", "cylinder", "cone", "pyramid") else np.inf)
+        if family not in FLAT_FACED:
+            p = np.inf
+        else:
+            p = _roundness(rng, rounded) if edges is None else float(edges)
+        V = _base(family, P, p)
     if modifier in SURFACES:
         V = _surface(modifier, V, P, rng)
     elif modifier in DEFORMS:
@@ -236,12 +243,15 @@ def attributed_shape(family: str, size: str | None = None, modifier: str | None 
     return (V - (lo + hi) / 2) * (2 / (hi - lo).max()), F
 
 
-def caption(family: str, size: str | None = None, modifier: str | None = None) -> str:
-    """English caption of an attributed shape, e.g. 'a tall twisted box', 'a flat spiky disc'."""
+def caption(family: str, size: str | None = None, modifier: str | None = None, rounded: bool = False) -> str:
+    """English caption of an attributed shape, e.g. 'a tall twisted box', 'a flat spiky disc',
+    'a rounded cube' (``rounded``: a flat-faced shape with well-rounded edges)."""
+    if rounded and family not in FLAT_FACED:
+        raise ValueError(f"only {', '.join(FLAT_FACED)} have edges to round, not {family!r}")
     noun = family
     if family == "cylinder" and size == "flat":
         noun, size = "disc", None
     if family == "box" and size is None and modifier is None:
         noun = "cube"
-    words = [w for w in (size, modifier, noun) if w]
+    words = [w for w in (size, modifier, "rounded" if rounded else None, noun) if w]
     return ("an " if words[0][0] in "aeiou" else "a ") + " ".join(words)

@@ -61,8 +61,25 @@ def test_rounded_edges_lie_between_sphere_and_box():
     assert np.ptp([chamfer_to_cube(V, F) for V in rounded]) > 0.005  # the roundness varies
 
 
+def test_edges_override_the_random_roundness():
+    P, F = icosphere(3)
+    sharp = attributed_shape("box", rng=np.random.default_rng(0), subdivisions=3, edges=np.inf)[0]
+    soft = attributed_shape("box", rng=np.random.default_rng(0), subdivisions=3, edges=4.0)[0]
+    from mideform.metrics import chamfer_to_cube
+
+    assert chamfer_to_cube(sharp, F) < 0.02 < chamfer_to_cube(soft, F) < chamfer_to_cube(P, F)
+    # a sphere has no edges: the exponent is ignored
+    a = attributed_shape("sphere", rng=np.random.default_rng(1), subdivisions=2, edges=4.0)[0]
+    b = attributed_shape("sphere", rng=np.random.default_rng(1), subdivisions=2)[0]
+    assert np.allclose(a, b)
+
+
 def test_captions():
     assert caption("box") == "a cube"
+    assert caption("box", rounded=True) == "a rounded cube"
+    assert caption("cone", "tall", "bumpy", rounded=True) == "a tall bumpy rounded cone"
+    with pytest.raises(ValueError, match="edges to round"):
+        caption("sphere", rounded=True)
     assert caption("box", "tall", "twisted") == "a tall twisted box"
     assert caption("cylinder", "flat", "spiky") == "a spiky disc"
     assert caption("sphere", None, "ridged") == "a ridged sphere"
