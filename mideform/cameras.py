@@ -98,10 +98,12 @@ def sample_cameras(
     fov_range=(30.0, 90.0),
     light_spread: float = 30.0,
     framed: bool = False,
+    elev_beta: float = 5.0,
 ) -> list[Camera]:
     """Random views as in the TextDeformer reference.
 
-    Elevation Beta(1,5)·elev_max, azimuth U(0,360), distance U(dist_range)·extent (extent = the
+    Elevation Beta(1,elev_beta)·elev_max (the reference's 5: mostly from the side, 10° on average;
+    2: 20° on average, the tops are seen more), azimuth U(0,360), distance U(dist_range)·extent (extent = the
     current mesh's half longest side; 1 for a normalised mesh), fov U(fov_range), look-at the
     origin, light direction sampled around the camera. Deterministic for a given ``rng`` state.
 
@@ -111,7 +113,7 @@ def sample_cameras(
     """
     cams = []
     for _ in range(n_views):
-        el = float(rng.beta(1.0, 5.0) * elev_max)
+        el = float(rng.beta(1.0, elev_beta) * elev_max)
         az = float(rng.uniform(0.0, 360.0))
         dist = float(rng.uniform(*dist_range) * extent)
         fov = float(rng.uniform(*fov_range))

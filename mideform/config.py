@@ -35,6 +35,7 @@ class DeformConfig:
     alpha: float = 0.5  # identity regulariser ‖J − J₀‖²
     beta: float = 0.5  # view-consistency loss
     cameras: str = "reference"  # random views at the reference's distances, or "framed" to the mesh
+    elev_beta: float = 5.0  # view elevations Beta(1, elev_beta)·60°: 5 as the reference (10° mean), 2: 20°
     param: str = "jacobians"  # or "vertices" (ablation: per-vertex offsets)
     vc: bool = True
     vc_stride: int = 16  # ViT patch stride for the view-consistency tokens (paper: 8 with B/32)
@@ -61,6 +62,8 @@ class DeformConfig:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not v >= 0 or v == float("inf"):
                 raise ConfigError(f"{name}={v!r}: must be a finite number >= 0")
+        if not isinstance(self.elev_beta, (int, float)) or not 0 < self.elev_beta < float("inf"):
+            raise ConfigError(f"elev_beta={self.elev_beta!r}: must be a finite number > 0 (5: the reference's views)")
         if not self.lr > 0:
             raise ConfigError(f"lr={self.lr!r}: must be > 0")
         if not isinstance(self.lr_decay, (int, float)) or not 0.0 <= self.lr_decay <= 1.0:

@@ -115,7 +115,8 @@ class Deformation:
     def views(self, t: int, extent: float):
         """The random cameras, backgrounds and Mitsuba seeds of iteration t (deterministic)."""
         rng = np.random.default_rng([self.cfg.seed, t])
-        cams = sample_cameras(rng, self.cfg.views, extent=extent, framed=self.cfg.cameras == "framed")
+        cams = sample_cameras(rng, self.cfg.views, extent=extent, framed=self.cfg.cameras == "framed",
+                              elev_beta=self.cfg.elev_beta)
         bgs = [self.renderer.random_background(rng) for _ in cams]
         seeds = [int(x) for x in rng.integers(0, 2**31 - 2, size=len(cams))]
         return cams, bgs, seeds, rng

@@ -119,6 +119,8 @@ def test_random_cameras_follow_the_reference_distribution():
         assert np.dot(-np.asarray(c.light_dir), to_cam) >= np.cos(np.radians(30.001))  # from near the camera
     again = sample_cameras(np.random.default_rng(0), 400, extent=2.0)
     assert again == cams
+    higher = np.array([c.elevation for c in sample_cameras(np.random.default_rng(0), 400, elev_beta=2.0)])
+    assert 0 <= higher.min() and higher.max() <= 60 and 18 < higher.mean() < 22  # Beta(1,2)·60: mean 20
 
 
 def test_fixed_cameras_and_backgrounds():

@@ -159,6 +159,22 @@ def test_lr_decay_falls_over_the_last_part_of_the_run(tmp_path, mesh_with_unrefe
         deform(mesh_with_unreferenced, "a cube", None, tmp_path / "bad", images=False, lr_decay=1.5, **TINY)
 
 
+def test_view_elevations_follow_elev_beta(tmp_path, mesh_with_unreferenced):
+    from mideform.config import ConfigError, DeformConfig
+    from mideform.optimize import Deformation
+
+    import types
+
+    # Deformation.views needs only the config and a background sampler
+    for beta, lo, hi in ((5.0, 8, 12), (2.0, 18, 22)):
+        stub = types.SimpleNamespace(cfg=DeformConfig(views=400, elev_beta=beta),
+                                     renderer=types.SimpleNamespace(random_background=lambda rng: None))
+        cams = Deformation.views(stub, 0, 1.0)[0]
+        assert lo < np.mean([c.elevation for c in cams]) < hi
+    with pytest.raises(ConfigError, match="elev_beta=0"):
+        deform(mesh_with_unreferenced, "a cube", None, tmp_path / "bad", images=False, elev_beta=0, **TINY)
+
+
 def test_ablations_run(tmp_path, mesh_with_unreferenced):
     s = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "v", param="vertices", vc=False, images=False, **TINY)
     assert "view_consistency" not in s["final_losses"] and s["final_losses"]["identity"] > 0
