@@ -45,3 +45,31 @@ def test_training_goes_on_from_earlier_weights_and_records_the_chain(tmp_path):
     missing = subprocess.run([sys.executable, str(SCRIPT), *common, "--init", str(tmp_path / "nope.safetensors"),
                               "--out", str(tmp_path / "c")], capture_output=True, text=True, timeout=600)
     assert missing.returncode != 0 and "no such weights file" in missing.stderr
+
+
+def test_rounded_captions_label_plain_flat_faced_shapes_by_their_edges():
+    import importlib.util
+
+    import numpy as np
+
+    spec = importlib.util.spec_from_file_location("train_bundled", SCRIPT)
+    tb = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tb)
+
+    plain, held = tb.split_combos(4, 0)
+    train, held_rc = tb.split_combos(4, 0, rounded_captions=12)
+    assert held_rc == held and train[:len(plain)] == plain  # old captions keep their indices
+    assert [c[3] for c in train[len(plain):]] == ["a rounded cube", "a rounded cylinder", "a rounded cone",
+                                                 "a rounded pyramid"]
+    sr = tb.ShapeRenderer.__new__(tb.ShapeRenderer)  # edges() needs no renderer
+    sr.rounded, sr.rounded_captions = 2 / 3, 12.0
+    rng = np.random.default_rng(0)
+    cube, rounded_cube = ("box", None, None, "a cube"), ("box", None, None, "a rounded cube")
+    sharp = [sr.edges(cube, rng) for _ in range(60)]
+    soft = [sr.edges(rounded_cube, rng) for _ in range(60)]
+    assert all(p >= 12 for p in sharp) and any(np.isinf(p) for p in sharp)
+    assert all(4 <= p < 12 for p in soft)
+    assert sr.edges(("box", "tall", None, "a tall box"), rng) is None  # others draw their own
+    assert sr.edges(("sphere", None, None, "a sphere"), rng) is None
+    sr.rounded_captions = 0.0
+    assert sr.edges(cube, rng) is None  # off: as before

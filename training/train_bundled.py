@@ -6,6 +6,9 @@ The shipped weights come from two runs (``bundled.md`` lists both commands): 4,0
 with sharp edges only (``--rounded 0``), then 600 steps from those weights (``--init``) on shapes of
 which two thirds of the flat-faced ones have rounded edges. The first model alone scored rounded
 boxes *below* the sphere for "a cube", so "a cube" could not pull a sphere towards one gradually.
+``--rounded-captions``, ``--plain-shapes`` and ``--elev-beta`` (off by default) were tried as a
+third stage and not shipped: sphere → "a cube" got worse with each
+(``benchmarks/results/cube_tuning.md``).
 
 Data: shapes from ``mideform.shapes.attributed_shape`` (7 families × size × deformation/surface
 attributes), rendered by mideform's own renderer with the random cameras (``--camera framed``: as
@@ -41,7 +44,8 @@ from mideform.cameras import sample_cameras
 from mideform.encoders.clip import ClipEncoder
 from mideform.outputs import to_uint8
 from mideform.render import Renderer
-from mideform.shapes import DEFORMS, FAMILIES, ROUNDED, SIZES, SURFACES, attributed_shape, caption, icosphere, torus
+from mideform.shapes import (DEFORMS, FAMILIES, FLAT_FACED, ROUNDED, ROUNDNESS, SIZES, SURFACES, attributed_shape,
+                             caption, icosphere, torus)
 
 MODEL_CONFIG = {
     "embed_dim": 128,
@@ -54,18 +58,21 @@ MODEL_CONFIG = {
 }
 
 
-def combos():
-    """Every (family, size, modifier) with its caption."""
+def combos(rounded_captions: float = 0.0):
+    """Every (family, size, modifier) with its caption; with ``rounded_captions`` also the plain
+    flat-faced shapes with rounded edges ("a rounded cube"), last, so the others keep their order."""
     out = []
     for fam, size, mod in itertools.product(FAMILIES, (None,) + SIZES, (None,) + DEFORMS + SURFACES):
         out.append((fam, size, mod, caption(fam, size, mod)))
+    if rounded_captions:
+        out += [(fam, None, None, caption(fam, rounded=True)) for fam in FLAT_FACED]
     return out
 
 
-def split_combos(n_held_out: int, seed: int):
+def split_combos(n_held_out: int, seed: int, rounded_captions: float = 0.0):
     """(train combos, held-out combos): held-out ones have both a size and a modifier, so each of
     their words is trained on in other combinations but the combination itself never is."""
-    all_c = combos()
+    all_c = combos(rounded_captions)
     both = [c for c in all_c if c[1] is not None and c[2] is not None and c[3].split()[-1] != "disc"]
     rng = np.random.default_rng(seed)
     held = [both[i] for i in sorted(rng.choice(len(both), n_held_out, replace=False))]
@@ -76,22 +83,41 @@ def split_combos(n_held_out: int, seed: int):
 class ShapeRenderer:
     """Renders attributed shapes: one scene per topology (icosphere-mapped families, torus)."""
 
-    def __init__(self, res: int, spp: int, camera: str = "framed", rounded: float = ROUNDED):
+    def __init__(self, res: int, spp: int, camera: str = "framed", rounded: float = ROUNDED,
+                 rounded_captions: float = 0.0, elev_beta: float = 5.0):
         self.sphere = Renderer(*icosphere(4), res=res, spp=spp)
         self.torus = Renderer(*torus(), res=res, spp=spp)
         self.camera = camera
         self.rounded = rounded
+        self.rounded_captions = rounded_captions
+        self.elev_beta = elev_beta
+
+    def edges(self, combo, rng) -> float | None:
+        """Edge exponent of a plain flat-faced shape when rounded captions are on: "a rounded …"
+        below ``rounded_captions`` (down to 4), the plain caption sharp or above it; None (the
+        shape draws its own) for every other shape."""
+        fam, size, mod, cap = combo
+        thr = self.rounded_captions
+        if not thr or fam not in FLAT_FACED or size is not None or mod is not None:
+            return None
+        lo, hi = ROUNDNESS
+        if cap == caption(fam, rounded=True):
+            return float(np.exp(rng.uniform(np.log(lo), np.log(thr))))
+        if rng.random() < self.rounded:
+            return float(np.exp(rng.uniform(np.log(thr), np.log(hi))))
+        return np.inf
 
     def cameras(self, rng, n_views: int):
         """The deformation's random cameras (``sample_cameras``): 'framed' as ``--cameras framed``
         (the demo preset), 'reference' at the reference's distances, 'mixed' one or the other per view."""
         if self.camera == "mixed":
-            return [sample_cameras(rng, 1, framed=bool(rng.random() < 0.5))[0] for _ in range(n_views)]
-        return sample_cameras(rng, n_views, framed=self.camera == "framed")
+            return [sample_cameras(rng, 1, framed=bool(rng.random() < 0.5), elev_beta=self.elev_beta)[0]
+                    for _ in range(n_views)]
+        return sample_cameras(rng, n_views, framed=self.camera == "framed", elev_beta=self.elev_beta)
 
     def render(self, combo, rng, n_views: int) -> list[np.ndarray]:
         fam, size, mod, _ = combo
-        V, _ = attributed_shape(fam, size, mod, rng, rounded=self.rounded)
+        V, _ = attributed_shape(fam, size, mod, rng, rounded=self.rounded, edges=self.edges(combo, rng))
         r = self.torus if fam == "torus" else self.sphere
         Vt = torch.tensor(V, dtype=torch.float32)
         imgs = []
@@ -101,12 +127,18 @@ class ShapeRenderer:
         return imgs
 
 
-def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="framed", rounded=ROUNDED):
-    """(images (N,res,res,3) uint8, caption index (N,)) for n_shapes shapes drawn from combo_list."""
+def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="framed", rounded=ROUNDED,
+                rounded_captions=0.0, plain_shapes=0, elev_beta=5.0):
+    """(images (N,res,res,3) uint8, caption index (N,)) for n_shapes shapes drawn from combo_list
+    (each combo once when n_shapes is not larger), then ``plain_shapes`` more drawn from its combos
+    without size or modifier ("a cube", "a rounded cube", "a sphere", …)."""
     rng = np.random.default_rng(seed)
-    sr = ShapeRenderer(res, spp, camera, rounded)
+    sr = ShapeRenderer(res, spp, camera, rounded, rounded_captions, elev_beta)
     imgs, labels = [], []
     picks = rng.integers(len(combo_list), size=n_shapes) if n_shapes > len(combo_list) else np.arange(len(combo_list))
+    if plain_shapes:
+        plain = np.array([k for k, c in enumerate(combo_list) if c[1] is None and c[2] is None])
+        picks = np.concatenate([picks, plain[rng.integers(len(plain), size=plain_shapes)]])
     for k in tqdm(picks, desc=desc, unit="shape"):
         for img in sr.render(combo_list[k], rng, n_views):
             imgs.append(img)
@@ -171,14 +203,14 @@ def retrieval(enc: ClipEncoder, imgs, labels, captions) -> dict:
 def _load_or_render(args, train_c) -> dict:
     """The rendered data set, from ``--cache`` if it was made with the same settings."""
     key = {k: getattr(args, k) for k in ("shapes", "views", "res", "spp", "held_out", "held_out_instances", "seed",
-                                         "camera", "rounded")}
+                                         "camera", "rounded", "rounded_captions", "plain_shapes", "elev_beta")}
     cache = Path(args.cache) if args.cache else None
     if cache is not None and cache.is_file():
         with np.load(cache, allow_pickle=False) as z:
             if json.loads(str(z["key"])) == key:
                 return {k: z[k] for k in z.files if k != "key"}
     imgs, labels = make_images(train_c, args.shapes, args.views, args.res, args.spp, args.seed, "render train",
-                               args.camera, args.rounded)
+                               args.camera, args.rounded, args.rounded_captions, args.plain_shapes, args.elev_beta)
     evals = _eval_sets(vars(args))
     (ev_seen, ev_seen_lab), (ev_held, ev_held_lab) = evals["seen_captions_new_shapes"], evals["held_out_captions"]
     data = dict(imgs=imgs, labels=labels, ev_seen=ev_seen, ev_seen_lab=ev_seen_lab, ev_held=ev_held, ev_held_lab=ev_held_lab)
@@ -191,7 +223,7 @@ def train(args):
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     t0 = time.time()
-    train_c, held_c = split_combos(args.held_out, args.seed)
+    train_c, held_c = split_combos(args.held_out, args.seed, args.rounded_captions)
     train_caps = [c[3] for c in train_c]
     held_caps = [c[3] for c in held_c]
     data = _load_or_render(args, train_c)
@@ -298,6 +330,21 @@ def _init_record(path: str) -> dict:
     return rec
 
 
+def _edges_note(settings: dict) -> str:
+    """The data paragraph's sentence on rounded edges ('' for a run with sharp edges only)."""
+    if not settings.get("rounded"):
+        return ""
+    note = (f"{settings['rounded']:.0%} of the boxes, cylinders, cones and pyramids have rounded edges "
+            f"(superellipsoid exponent {ROUNDNESS[0]:g}–{ROUNDNESS[1]:g}, log-uniform).")
+    if settings.get("rounded_captions"):
+        note += (f" Plain ones (no size or modifier) with an exponent below {settings['rounded_captions']:g} are "
+                 "captioned \"a rounded cube\" (cylinder, cone, pyramid); the plain captions keep the sharp and "
+                 "nearly sharp ones.")
+    if settings.get("plain_shapes"):
+        note += f" {settings['plain_shapes']} more shapes are drawn from the captions without size or modifier."
+    return note + "\n"
+
+
 def _command(settings: dict) -> str:
     """The command line of a run's settings."""
     flags = []
@@ -310,13 +357,15 @@ def _command(settings: dict) -> str:
 
 def _eval_sets(settings: dict) -> dict:
     """The evaluation renders of a run with these settings (fixed seeds; ``_load_or_render`` caches them)."""
-    train_c, held_c = split_combos(settings["held_out"], settings["seed"])
+    rc = settings.get("rounded_captions", 0.0)  # weights trained before "a rounded cube"
+    eb = settings.get("elev_beta", 5.0)  # weights trained before the elevations could change
+    train_c, held_c = split_combos(settings["held_out"], settings["seed"], rc)
     args = (settings["res"], settings["spp"])
     rounded = settings.get("rounded", 0.0)  # weights trained before edges could be rounded
     seen = make_images(train_c, 0, 1, *args, settings["seed"] + 1, "render eval (seen captions)", settings["camera"],
-                       rounded)
+                       rounded, rc, elev_beta=eb)
     held = [make_images(held_c, 0, 1, *args, settings["seed"] + 2 + rep, f"render eval (held out) {rep + 1}",
-                        settings["camera"], rounded) for rep in range(settings["held_out_instances"])]
+                        settings["camera"], rounded, rc, elev_beta=eb) for rep in range(settings["held_out_instances"])]
     return {"held_out_captions": (np.concatenate([h[0] for h in held]), np.concatenate([h[1] for h in held])),
             "seen_captions_new_shapes": seen}
 
@@ -393,7 +442,7 @@ modifiers {', '.join(d['deforms'] + d['surfaces'])}), {d['views_per_shape']} vie
 {len(d['train_captions'])} training captions. Held out: {len(d['held_out_captions'])} size + modifier
 combinations whose captions are never trained on ({', '.join(d['held_out_captions'])}), rendered
 {settings['held_out_instances']} times each from new shape instances.
-
+{_edges_note(settings)}
 **Scores of the shipped float16 weights** (R@k: the right caption among the k best of that set's
 captions, image→text per image; text→image: an image of that caption among the k best images):
 
@@ -428,6 +477,13 @@ def main():
                    help="camera distances: the deformation's, framed to the shape, or half and half")
     p.add_argument("--rounded", type=float, default=ROUNDED,
                    help="share of boxes, cylinders, cones and pyramids drawn with rounded edges (0: all sharp)")
+    p.add_argument("--rounded-captions", type=float, default=0.0, metavar="P",
+                   help="caption plain boxes, cylinders, cones and pyramids whose edge exponent is below P "
+                        "'a rounded …' (0: off; the exponent runs from 4, well rounded, to 40, nearly sharp)")
+    p.add_argument("--plain-shapes", type=int, default=0,
+                   help="extra shapes drawn from the captions without size or modifier ('a cube', 'a sphere', …)")
+    p.add_argument("--elev-beta", type=float, default=5.0,
+                   help="camera elevations Beta(1, B)·60° (5: the reference's, 10° on average; 2: 20°)")
     p.add_argument("--init", help="weights (.safetensors) to start from instead of a random initialisation; "
                                   "the bundled.json beside them is recorded as the previous stage")
     p.add_argument("--out", default="mideform/weights")
