@@ -160,10 +160,10 @@ def test_lr_decay_falls_over_the_last_part_of_the_run(tmp_path, mesh_with_unrefe
 
 
 def test_view_elevations_follow_elev_beta(tmp_path, mesh_with_unreferenced):
+    import types
+
     from mideform.config import ConfigError, DeformConfig
     from mideform.optimize import Deformation
-
-    import types
 
     # Deformation.views needs only the config and a background sampler
     for beta, lo, hi in ((5.0, 8, 12), (2.0, 18, 22)):

@@ -73,3 +73,7 @@ def test_rounded_captions_label_plain_flat_faced_shapes_by_their_edges():
     assert sr.edges(("sphere", None, None, "a sphere"), rng) is None
     sr.rounded_captions = 0.0
     assert sr.edges(cube, rng) is None  # off: as before
+    # --plain-shapes: the extra shapes come from the captions without size or modifier only
+    imgs, labels = tb.make_images(train, 0, 1, 16, 1, 0, "test", rounded_captions=12, plain_shapes=6)
+    extra = labels[len(train):]
+    assert len(imgs) == len(train) + 6 and all(train[k][1] is None and train[k][2] is None for k in extra)
