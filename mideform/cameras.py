@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Camera", "sample_cameras", "fixed_cameras", "FIXED_VIEWS", "look_at", "framing_distance", "with_key_light",
-           "FRAMED_MARGIN"]
+           "FRAMED_MARGIN", "REFERENCE_ELEV_BETA"]
 
 
 @dataclass(frozen=True)
@@ -86,6 +86,7 @@ def _light_near(camera_dir: np.ndarray, rng: np.random.Generator, spread_deg: fl
     return cos_t * camera_dir + sin_t * other
 
 
+REFERENCE_ELEV_BETA = 5.0  # the reference's view elevations, Beta(1, 5)·60°: 10° on average
 FRAMED_MARGIN = (0.85, 1.35)  # framed cameras: the shape's half size over the view's half width, about
 
 
@@ -98,7 +99,7 @@ def sample_cameras(
     fov_range=(30.0, 90.0),
     light_spread: float = 30.0,
     framed: bool = False,
-    elev_beta: float = 5.0,
+    elev_beta: float = REFERENCE_ELEV_BETA,
 ) -> list[Camera]:
     """Random views as in the TextDeformer reference.
 

@@ -9,6 +9,8 @@ import tomllib
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
+from .cameras import REFERENCE_ELEV_BETA
+
 __all__ = ["DeformConfig", "PRESETS", "resolve_config", "ConfigError"]
 
 
@@ -35,7 +37,7 @@ class DeformConfig:
     alpha: float = 0.5  # identity regulariser ‖J − J₀‖²
     beta: float = 0.5  # view-consistency loss
     cameras: str = "reference"  # random views at the reference's distances, or "framed" to the mesh
-    elev_beta: float = 5.0  # view elevations Beta(1, elev_beta)·60°: 5 as the reference (10° mean), 2: 20°
+    elev_beta: float = REFERENCE_ELEV_BETA  # view elevations Beta(1, elev_beta)·60°: 5 as the reference (10° mean), 2: 20°
     param: str = "jacobians"  # or "vertices" (ablation: per-vertex offsets)
     vc: bool = True
     vc_stride: int = 16  # ViT patch stride for the view-consistency tokens (paper: 8 with B/32)

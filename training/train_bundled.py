@@ -40,7 +40,7 @@ import torch.nn.functional as F
 from safetensors.torch import save_file
 from tqdm import tqdm
 
-from mideform.cameras import sample_cameras
+from mideform.cameras import REFERENCE_ELEV_BETA, sample_cameras
 from mideform.encoders.clip import ClipEncoder
 from mideform.outputs import to_uint8
 from mideform.render import Renderer
@@ -84,7 +84,7 @@ class ShapeRenderer:
     """Renders attributed shapes: one scene per topology (icosphere-mapped families, torus)."""
 
     def __init__(self, res: int, spp: int, camera: str = "framed", rounded: float = ROUNDED,
-                 rounded_captions: float = 0.0, elev_beta: float = 5.0):
+                 rounded_captions: float = 0.0, elev_beta: float = REFERENCE_ELEV_BETA):
         self.sphere = Renderer(*icosphere(4), res=res, spp=spp)
         self.torus = Renderer(*torus(), res=res, spp=spp)
         self.camera = camera
@@ -128,7 +128,7 @@ class ShapeRenderer:
 
 
 def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="framed", rounded=ROUNDED,
-                rounded_captions=0.0, plain_shapes=0, elev_beta=5.0):
+                rounded_captions=0.0, plain_shapes=0, elev_beta=REFERENCE_ELEV_BETA):
     """(images (N,res,res,3) uint8, caption index (N,)) for n_shapes shapes drawn from combo_list
     (each combo once when n_shapes is not larger), then ``plain_shapes`` more drawn from its combos
     without size or modifier ("a cube", "a rounded cube", "a sphere", …)."""
@@ -358,7 +358,7 @@ def _command(settings: dict) -> str:
 def _eval_sets(settings: dict) -> dict:
     """The evaluation renders of a run with these settings (fixed seeds; ``_load_or_render`` caches them)."""
     rc = settings.get("rounded_captions", 0.0)  # weights trained before "a rounded cube"
-    eb = settings.get("elev_beta", 5.0)  # weights trained before the elevations could change
+    eb = settings.get("elev_beta", REFERENCE_ELEV_BETA)  # weights trained before the elevations could change
     train_c, held_c = split_combos(settings["held_out"], settings["seed"], rc)
     args = (settings["res"], settings["spp"])
     rounded = settings.get("rounded", 0.0)  # weights trained before edges could be rounded
@@ -482,7 +482,7 @@ def main():
                         "'a rounded …' (0: off; the exponent runs from 4, well rounded, to 40, nearly sharp)")
     p.add_argument("--plain-shapes", type=int, default=0,
                    help="extra shapes drawn from the captions without size or modifier ('a cube', 'a sphere', …)")
-    p.add_argument("--elev-beta", type=float, default=5.0,
+    p.add_argument("--elev-beta", type=float, default=REFERENCE_ELEV_BETA,
                    help="camera elevations Beta(1, B)·60° (5: the reference's, 10° on average; 2: 20°)")
     p.add_argument("--init", help="weights (.safetensors) to start from instead of a random initialisation; "
                                   "the bundled.json beside them is recorded as the previous stage")
