@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["icosphere", "cube", "torus", "SHAPES", "make_shape", "FAMILIES", "SIZES", "DEFORMS", "SURFACES",
-           "FLAT_FACED", "attributed_shape", "caption"]
+           "FLAT_FACED", "MILD", "MILD_SURFACE", "attributed_shape", "caption"]
 
 
 def _icosahedron():
@@ -159,9 +159,18 @@ def _base(family: str, P: np.ndarray, p: float = np.inf) -> np.ndarray:
     raise ValueError(f"unknown family {family!r}; choose one of: {', '.join(FAMILIES)}")
 
 
-def _surface(kind: str, V: np.ndarray, P: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Displace V (n,3) along P's radial directions for a surface attribute."""
+# Mild strengths (``attributed_shape(mild=…)``): the band below each attribute's usual range, so that
+# a plain caption's score falls off gradually as a shape departs from the plain shape.
+MILD = {"tall": (1.35, 2.0), "flat": (1.35, 2.0), "wide": (1.2, 1.5), "long": (2.0, 2.6),
+        "tapered": (0.2, 0.55), "bent": (0.2, 0.5), "twisted": (0.6, 1.6)}
+MILD_SURFACE = (0.35, 1.0)  # amplitude factor of mild bumps, spikes and ridges
+
+
+def _surface(kind: str, V: np.ndarray, P: np.ndarray, rng: np.random.Generator, weak: bool = False) -> np.ndarray:
+    """Displace V (n,3) along P's radial directions for a surface attribute (``weak``: at a mild amplitude)."""
     d = P / np.linalg.norm(P, axis=1, keepdims=True)
+    if weak:
+        return V + rng.uniform(*MILD_SURFACE) * (_surface(kind, V, P, rng) - V)
     if kind == "bumpy":
         h = np.zeros(len(P))
         for _ in range(6):
@@ -181,41 +190,50 @@ def _surface(kind: str, V: np.ndarray, P: np.ndarray, rng: np.random.Generator) 
     raise ValueError(f"unknown surface {kind!r}")
 
 
-def _deform(kind: str, V: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def _deform(kind: str, V: np.ndarray, rng: np.random.Generator, weak: bool = False) -> np.ndarray:
+    """Taper, bend or twist V (n,3) along y (``weak``: at a strength from ``MILD``)."""
     x, y, z = V.T.copy()
     t = (y - y.min()) / max(np.ptp(y), 1e-9)  # 0 at the bottom, 1 at the top
+    # the usual draw comes first even when weak, so that mild=0 leaves the random stream as it was
     if kind == "tapered":
-        s = 1 - rng.uniform(0.55, 0.8) * t
+        f = rng.uniform(0.55, 0.8)
+        s = 1 - (rng.uniform(*MILD[kind]) if weak else f) * t
         return np.c_[x * s, y, z * s]
     if kind == "bent":
-        k = rng.uniform(0.5, 0.8) * rng.choice([-1, 1])
+        f, sign = rng.uniform(0.5, 0.8), rng.choice([-1, 1])
+        k = (rng.uniform(*MILD[kind]) if weak else f) * sign
         return np.c_[x + k * (y - y.min()) ** 2 * 0.6, y, z]
     if kind == "twisted":
-        a = rng.uniform(1.6, 2.6) * (t - 0.5)
+        f = rng.uniform(1.6, 2.6)
+        a = (rng.uniform(*MILD[kind]) if weak else f) * (t - 0.5)
         return np.c_[x * np.cos(a) - z * np.sin(a), y, x * np.sin(a) + z * np.cos(a)]
     raise ValueError(f"unknown deformation {kind!r}")
 
 
-def _size(kind: str, V: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def _size(kind: str, V: np.ndarray, rng: np.random.Generator, weak: bool = False) -> np.ndarray:
     # After normalisation and a random turn about y, stretching x or z looks the same: "wide" and
     # "long" differ by how much one horizontal axis is stretched, not by which one.
     f = {"tall": rng.uniform(2.0, 2.8), "flat": rng.uniform(2.0, 2.8), "wide": rng.uniform(1.5, 1.9),
          "long": rng.uniform(2.6, 3.4)}[kind]
+    if weak:
+        f = rng.uniform(*MILD[kind])
     scale = {"tall": [1, f, 1], "wide": [f, 1, 1], "flat": [1, 1 / f, 1], "long": [f, 1, 1]}[kind]
     return V * scale
 
 
 def attributed_shape(family: str, size: str | None = None, modifier: str | None = None,
                      rng: np.random.Generator | None = None, subdivisions: int = 4, rounded: float = ROUNDED,
-                     edges: float | None = None):
+                     edges: float | None = None, mild: float = 0.0):
     """A shape of ``family`` with an optional size (``SIZES``) and modifier (``DEFORMS`` or ``SURFACES``).
 
     Box, cylinder, cone and pyramid get rounded edges with probability ``rounded`` (or, when
     ``edges`` is given, that superellipsoid exponent: inf is sharp, 4 well rounded); then surface
     detail, the deformation, the size and a random rotation about y; normalised to bbox centre 0,
-    longest side 2. Returns (V (n,3), F (m,3)).
+    longest side 2. With probability ``mild`` a shape with a size or modifier gets them at a mild
+    strength (``MILD``, ``MILD_SURFACE``: the band below the usual range). Returns (V (n,3), F (m,3)).
     """
     rng = rng if rng is not None else np.random.default_rng(0)
+    weak = mild > 0 and (size is not None or modifier is not None) and rng.random() < mild
     if family == "torus":
         V, F = torus()
         P = V - np.c_[0.7 * np.cos(np.arctan2(V[:, 2], V[:, 0])), np.zeros(len(V)), 0.7 * np.sin(np.arctan2(V[:, 2], V[:, 0]))]
@@ -227,15 +245,15 @@ def attributed_shape(family: str, size: str | None = None, modifier: str | None 
             p = _roundness(rng, rounded) if edges is None else float(edges)
         V = _base(family, P, p)
     if modifier in SURFACES:
-        V = _surface(modifier, V, P, rng)
+        V = _surface(modifier, V, P, rng, weak)
     elif modifier in DEFORMS:
-        V = _deform(modifier, V, rng)
+        V = _deform(modifier, V, rng, weak)
     elif modifier is not None:
         raise ValueError(f"unknown modifier {modifier!r}; choose from {', '.join(DEFORMS + SURFACES)}")
     if size is not None:
         if size not in SIZES:
             raise ValueError(f"unknown size {size!r}; choose from {', '.join(SIZES)}")
-        V = _size(size, V, rng)
+        V = _size(size, V, rng, weak)
     a = rng.uniform(0, 2 * np.pi)
     R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
     V = V @ R.T

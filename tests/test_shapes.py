@@ -74,6 +74,48 @@ def test_edges_override_the_random_roundness():
     assert np.allclose(a, b)
 
 
+def test_mild_strengths_lie_below_the_usual_range_and_leave_mild_0_as_it_was():
+    from mideform.shapes import MILD
+
+    def aspect(V):
+        e = np.ptp(V, axis=0)
+        return e[1] / e[[0, 2]].max()
+
+    for size in ("tall", "flat"):
+        usual = [aspect(attributed_shape("sphere", size, None, np.random.default_rng(k), subdivisions=2)[0])
+                 for k in range(8)]
+        mild = [aspect(attributed_shape("sphere", size, None, np.random.default_rng(k), subdivisions=2, mild=1.0)[0])
+                for k in range(8)]
+        lo, hi = MILD[size]
+        if size == "flat":
+            usual, mild = [1 / a for a in usual], [1 / a for a in mild]
+        assert min(usual) >= hi - 1e-6 and all(lo - 1e-6 <= a <= hi + 1e-6 for a in mild)
+
+    # a mild taper narrows the top less than a usual one; spikes are lower; a plain shape is unchanged
+    def top_width(V):
+        return np.ptp(V[V[:, 1] > 0.9 * V[:, 1].max()][:, [0, 2]], axis=0).max()
+
+    u = [top_width(attributed_shape("box", None, "tapered", np.random.default_rng(k), rounded=0)[0]) for k in range(6)]
+    m = [top_width(attributed_shape("box", None, "tapered", np.random.default_rng(k), rounded=0, mild=1.0)[0])
+         for k in range(6)]
+    assert max(u) < min(m)
+
+    def spike_height(mild, k):
+        r = np.linalg.norm(attributed_shape("sphere", None, "spiky", np.random.default_rng(k), subdivisions=3,
+                                            mild=mild)[0], axis=1)
+        return r.max() / r.min()
+
+    assert np.mean([spike_height(0.0, k) for k in range(8)]) > np.mean([spike_height(1.0, k) for k in range(8)])
+    a = attributed_shape("box", rng=np.random.default_rng(2), subdivisions=2, mild=1.0)[0]
+    b = attributed_shape("box", rng=np.random.default_rng(2), subdivisions=2)[0]
+    assert np.allclose(a, b)
+    # mild=0 draws nothing extra: the shapes of the runs before mild strengths existed
+    a, b = np.random.default_rng(7), np.random.default_rng(7)
+    attributed_shape("cone", "long", "twisted", a, subdivisions=2, mild=0.0)
+    attributed_shape("cone", "long", "twisted", b, subdivisions=2)
+    assert a.random() == b.random()
+
+
 def test_captions():
     assert caption("box") == "a cube"
     assert caption("box", rounded=True) == "a rounded cube"

@@ -14,9 +14,10 @@ SCRIPT = Path(__file__).parents[1] / "training" / "train_bundled.py"
 def test_training_script_writes_loadable_weights(tmp_path):
     proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "3", "--shapes", "8", "--held-out", "4",
                            "--held-out-instances", "1", "--eval-every", "0", "--batch", "8", "--res", "32",
-                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
+                           "--mild", "0.5", "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     meta = json.loads((tmp_path / "bundled.json").read_text())
+    assert meta["settings"]["mild"] == 0.5 and "at a mild strength" in (tmp_path / "bundled.md").read_text()
     assert len(meta["data"]["held_out_captions"]) == 4
     assert not set(meta["data"]["held_out_captions"]) & set(meta["data"]["train_captions"])
     assert meta["curve"] and {"image_to_text_R@1", "text_to_image_R@5"} <= set(meta["scores"]["held_out_captions"])

@@ -6,9 +6,9 @@ The shipped weights come from two runs (``bundled.md`` lists both commands): 4,0
 with sharp edges only (``--rounded 0``), then 600 steps from those weights (``--init``) on shapes of
 which two thirds of the flat-faced ones have rounded edges. The first model alone scored rounded
 boxes *below* the sphere for "a cube", so "a cube" could not pull a sphere towards one gradually.
-``--rounded-captions``, ``--plain-shapes`` and ``--elev-beta`` (off by default) were tried as a
-third stage and not shipped: sphere → "a cube" got worse with each
-(``benchmarks/results/cube_tuning.md``).
+``--rounded-captions``, ``--plain-shapes``, ``--elev-beta`` and ``--mild`` (off by default) were
+tried as a third stage (``--mild`` also as a single run from scratch) and not shipped: sphere →
+"a cube" got worse with each (``benchmarks/results/cube_tuning.md``).
 
 Data: shapes from ``mideform.shapes.attributed_shape`` (7 families × size × deformation/surface
 attributes), rendered by mideform's own renderer with the random cameras (``--camera framed``: as
@@ -44,8 +44,8 @@ from mideform.cameras import REFERENCE_ELEV_BETA, sample_cameras
 from mideform.encoders.clip import ClipEncoder
 from mideform.outputs import to_uint8
 from mideform.render import Renderer
-from mideform.shapes import (DEFORMS, FAMILIES, FLAT_FACED, ROUNDED, ROUNDNESS, SIZES, SURFACES, attributed_shape,
-                             caption, icosphere, torus)
+from mideform.shapes import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
+                             attributed_shape, caption, icosphere, torus)
 
 MODEL_CONFIG = {
     "embed_dim": 128,
@@ -84,13 +84,14 @@ class ShapeRenderer:
     """Renders attributed shapes: one scene per topology (icosphere-mapped families, torus)."""
 
     def __init__(self, res: int, spp: int, camera: str = "framed", rounded: float = ROUNDED,
-                 rounded_captions: float = 0.0, elev_beta: float = REFERENCE_ELEV_BETA):
+                 rounded_captions: float = 0.0, elev_beta: float = REFERENCE_ELEV_BETA, mild: float = 0.0):
         self.sphere = Renderer(*icosphere(4), res=res, spp=spp)
         self.torus = Renderer(*torus(), res=res, spp=spp)
         self.camera = camera
         self.rounded = rounded
         self.rounded_captions = rounded_captions
         self.elev_beta = elev_beta
+        self.mild = mild
 
     def edges(self, combo, rng) -> float | None:
         """Edge exponent of a plain flat-faced shape when rounded captions are on: "a rounded …"
@@ -117,7 +118,8 @@ class ShapeRenderer:
 
     def render(self, combo, rng, n_views: int) -> list[np.ndarray]:
         fam, size, mod, _ = combo
-        V, _ = attributed_shape(fam, size, mod, rng, rounded=self.rounded, edges=self.edges(combo, rng))
+        V, _ = attributed_shape(fam, size, mod, rng, rounded=self.rounded, edges=self.edges(combo, rng),
+                                mild=self.mild)
         r = self.torus if fam == "torus" else self.sphere
         Vt = torch.tensor(V, dtype=torch.float32)
         imgs = []
@@ -128,12 +130,12 @@ class ShapeRenderer:
 
 
 def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="framed", rounded=ROUNDED,
-                rounded_captions=0.0, plain_shapes=0, elev_beta=REFERENCE_ELEV_BETA):
+                rounded_captions=0.0, plain_shapes=0, elev_beta=REFERENCE_ELEV_BETA, mild=0.0):
     """(images (N,res,res,3) uint8, caption index (N,)) for n_shapes shapes drawn from combo_list
     (each combo once when n_shapes is not larger), then ``plain_shapes`` more drawn from its combos
     without size or modifier ("a cube", "a rounded cube", "a sphere", …)."""
     rng = np.random.default_rng(seed)
-    sr = ShapeRenderer(res, spp, camera, rounded, rounded_captions, elev_beta)
+    sr = ShapeRenderer(res, spp, camera, rounded, rounded_captions, elev_beta, mild)
     imgs, labels = [], []
     picks = rng.integers(len(combo_list), size=n_shapes) if n_shapes > len(combo_list) else np.arange(len(combo_list))
     if plain_shapes:
@@ -203,14 +205,15 @@ def retrieval(enc: ClipEncoder, imgs, labels, captions) -> dict:
 def _load_or_render(args, train_c) -> dict:
     """The rendered data set, from ``--cache`` if it was made with the same settings."""
     key = {k: getattr(args, k) for k in ("shapes", "views", "res", "spp", "held_out", "held_out_instances", "seed",
-                                         "camera", "rounded", "rounded_captions", "plain_shapes", "elev_beta")}
+                                         "camera", "rounded", "rounded_captions", "plain_shapes", "elev_beta", "mild")}
     cache = Path(args.cache) if args.cache else None
     if cache is not None and cache.is_file():
         with np.load(cache, allow_pickle=False) as z:
             if json.loads(str(z["key"])) == key:
                 return {k: z[k] for k in z.files if k != "key"}
     imgs, labels = make_images(train_c, args.shapes, args.views, args.res, args.spp, args.seed, "render train",
-                               args.camera, args.rounded, args.rounded_captions, args.plain_shapes, args.elev_beta)
+                               args.camera, args.rounded, args.rounded_captions, args.plain_shapes, args.elev_beta,
+                               args.mild)
     evals = _eval_sets(vars(args))
     (ev_seen, ev_seen_lab), (ev_held, ev_held_lab) = evals["seen_captions_new_shapes"], evals["held_out_captions"]
     data = dict(imgs=imgs, labels=labels, ev_seen=ev_seen, ev_seen_lab=ev_seen_lab, ev_held=ev_held, ev_held_lab=ev_held_lab)
@@ -345,6 +348,17 @@ def _edges_note(settings: dict) -> str:
     return note + "\n"
 
 
+def _mild_note(settings: dict) -> str:
+    """The data paragraph's sentence on mild attribute strengths ('' for a run without them)."""
+    if not settings.get("mild"):
+        return ""
+    bands = ", ".join(f"{k} {lo:g}–{hi:g}" for k, (lo, hi) in MILD.items())
+    return (f"{settings['mild']:.0%} of the shapes with a size or modifier have it at a mild strength, below "
+            f"the usual range ({bands}; bumps, spikes and ridges at {MILD_SURFACE[0]:g}–{MILD_SURFACE[1]:g} of "
+            "their height), captioned as the others: a plain caption's score falls off gradually as a shape "
+            "departs from the plain shape.\n")
+
+
 def _command(settings: dict) -> str:
     """The command line of a run's settings."""
     flags = []
@@ -359,13 +373,14 @@ def _eval_sets(settings: dict) -> dict:
     """The evaluation renders of a run with these settings (fixed seeds; ``_load_or_render`` caches them)."""
     rc = settings.get("rounded_captions", 0.0)  # weights trained before "a rounded cube"
     eb = settings.get("elev_beta", REFERENCE_ELEV_BETA)  # weights trained before the elevations could change
+    mild = settings.get("mild", 0.0)  # weights trained before attributes could be mild
     train_c, held_c = split_combos(settings["held_out"], settings["seed"], rc)
     args = (settings["res"], settings["spp"])
     rounded = settings.get("rounded", 0.0)  # weights trained before edges could be rounded
     seen = make_images(train_c, 0, 1, *args, settings["seed"] + 1, "render eval (seen captions)", settings["camera"],
-                       rounded, rc, elev_beta=eb)
+                       rounded, rc, elev_beta=eb, mild=mild)
     held = [make_images(held_c, 0, 1, *args, settings["seed"] + 2 + rep, f"render eval (held out) {rep + 1}",
-                        settings["camera"], rounded, rc, elev_beta=eb) for rep in range(settings["held_out_instances"])]
+                        settings["camera"], rounded, rc, elev_beta=eb, mild=mild) for rep in range(settings["held_out_instances"])]
     return {"held_out_captions": (np.concatenate([h[0] for h in held]), np.concatenate([h[1] for h in held])),
             "seen_captions_new_shapes": seen}
 
@@ -442,7 +457,7 @@ modifiers {', '.join(d['deforms'] + d['surfaces'])}), {d['views_per_shape']} vie
 {len(d['train_captions'])} training captions. Held out: {len(d['held_out_captions'])} size + modifier
 combinations whose captions are never trained on ({', '.join(d['held_out_captions'])}), rendered
 {settings['held_out_instances']} times each from new shape instances.
-{_edges_note(settings)}
+{_edges_note(settings)}{_mild_note(settings)}
 **Scores of the shipped float16 weights** (R@k: the right caption among the k best of that set's
 captions, image→text per image; text→image: an image of that caption among the k best images):
 
@@ -484,6 +499,9 @@ def main():
                    help="extra shapes drawn from the captions without size or modifier ('a cube', 'a sphere', …)")
     p.add_argument("--elev-beta", type=float, default=REFERENCE_ELEV_BETA,
                    help="camera elevations Beta(1, B)·60° (5: the reference's, 10° on average; 2: 20°)")
+    p.add_argument("--mild", type=float, default=0.0, metavar="M",
+                   help="share of shapes with a size or modifier drawn at a mild strength, below the usual "
+                        "range (shapes.MILD; 0: off)")
     p.add_argument("--init", help="weights (.safetensors) to start from instead of a random initialisation; "
                                   "the bundled.json beside them is recorded as the previous stage")
     p.add_argument("--out", default="mideform/weights")
