@@ -19,7 +19,8 @@ class Camera:
     """A pinhole camera looking at ``target``, with the light that goes with it.
 
     elevation, azimuth, fov in degrees; distance in scene units; ``light_dir`` (3,) is the
-    unit direction light travels in (from the light towards the scene).
+    unit direction light travels in (from the light towards the scene). ``upside_down``: the image's
+    up is −y, so that a view from below shows the underside the way a view from above shows a top.
     """
 
     elevation: float
@@ -28,6 +29,7 @@ class Camera:
     fov: float
     light_dir: tuple = (0.0, 0.0, -1.0)
     target: tuple = (0.0, 0.0, 0.0)
+    upside_down: bool = False
 
     @property
     def origin(self) -> np.ndarray:
@@ -39,7 +41,8 @@ class Camera:
     @property
     def up(self) -> np.ndarray:
         # straight above or below: the usual y-up is parallel to the view direction
-        return np.array([0.0, 0.0, -1.0]) if abs(self.elevation) > 89.9 else np.array([0.0, 1.0, 0.0])
+        up = np.array([0.0, 0.0, -1.0]) if abs(self.elevation) > 89.9 else np.array([0.0, 1.0, 0.0])
+        return -up if self.upside_down else up
 
     def to_world(self) -> np.ndarray:
         """Camera-to-world (4,4), Mitsuba's convention (camera looks along its +z)."""
@@ -100,6 +103,7 @@ def sample_cameras(
     light_spread: float = 30.0,
     framed: bool = False,
     elev_beta: float = REFERENCE_ELEV_BETA,
+    flip: float = 0.0,
 ) -> list[Camera]:
     """Random views as in the TextDeformer reference.
 
@@ -111,6 +115,11 @@ def sample_cameras(
     framed : instead of ``dist_range``, put each camera at ``framing_distance`` for its fov, with a
     margin U(FRAMED_MARGIN): the reference distances with a wide fov leave the shape a few pixels
     across and with a narrow one crop it (the bundled encoder is trained on framed views).
+    flip : share of views taken from below instead (elevation negated) and upside down
+    (``Camera.upside_down``): the encoder sees the underside as it sees a top. Views from above
+    see a shape's bottom edge-on at best, so it gets little gradient and stays as it was (a sphere
+    pulled towards "a cube" keeps a round bottom); encoders know objects the right way up, so the
+    view is turned rather than shown from below. 0 (the reference) draws nothing extra from ``rng``.
     """
     cams = []
     for _ in range(n_views):
@@ -120,9 +129,11 @@ def sample_cameras(
         fov = float(rng.uniform(*fov_range))
         if framed:
             dist = framing_distance(extent, fov, margin=float(rng.uniform(*FRAMED_MARGIN)))
-        c = Camera(el, az, dist, fov)
+        flipped = flip > 0 and bool(rng.random() < flip)
+        el = -el if flipped else el
+        c = Camera(el, az, dist, fov, upside_down=flipped)
         view_dir = -c.origin / np.linalg.norm(c.origin)
-        cams.append(Camera(el, az, dist, fov, tuple(_light_near(view_dir, rng, light_spread))))
+        cams.append(Camera(el, az, dist, fov, tuple(_light_near(view_dir, rng, light_spread)), upside_down=flipped))
     return cams
 
 
@@ -148,4 +159,5 @@ def with_key_light(c: Camera) -> Camera:
     """The camera with a key light from above-left of it, so that previews and figures show shape."""
     view_dir = -c.origin / np.linalg.norm(c.origin)
     light = view_dir + 0.4 * np.cross(view_dir, c.up) - 0.4 * c.up
-    return Camera(c.elevation, c.azimuth, c.distance, c.fov, tuple(light / np.linalg.norm(light)), c.target)
+    return Camera(c.elevation, c.azimuth, c.distance, c.fov, tuple(light / np.linalg.norm(light)), c.target,
+                  c.upside_down)

@@ -150,6 +150,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="random views at the reference's distances, or framed to the mesh (demo preset)")
     s.add_argument("--elev-beta", type=float,
                    help="view elevations Beta(1, B)·60°: 5 as the reference (10° on average), 2: 20°")
+    s.add_argument("--flip-views", type=float, metavar="F",
+                   help="share of views from below, turned upside down so that the underside is seen as a top "
+                        "(0: the reference's, all from above; demo preset 0.5)")
     s.add_argument("--no-vc", action="store_true", help="turn the view-consistency loss off")
     s.add_argument("--vc-stride", type=int)
     s.add_argument("--vc-views", type=int)
@@ -227,7 +230,7 @@ def _dispatch(args) -> int:
 
         settings = dict(iters=args.iters, views=args.views, res=args.res, spp=args.spp, alpha=args.alpha,
                         beta=args.beta, lr=args.lr, lr_decay=args.lr_decay, param=args.param, cameras=args.cameras,
-                        elev_beta=args.elev_beta, vc_stride=args.vc_stride,
+                        elev_beta=args.elev_beta, flip_views=args.flip_views, vc_stride=args.vc_stride,
                         vc_views=args.vc_views, scene=args.scene, seed=args.seed, encoder=args.encoder)
         if args.no_vc:
             settings["vc"] = False

@@ -38,6 +38,7 @@ class DeformConfig:
     beta: float = 0.5  # view-consistency loss
     cameras: str = "reference"  # random views at the reference's distances, or "framed" to the mesh
     elev_beta: float = REFERENCE_ELEV_BETA  # view elevations Beta(1, elev_beta)·60°: 5 as the reference (10° mean), 2: 20°
+    flip_views: float = 0.0  # share of views from below, upside down (0: the reference's views, all from above)
     param: str = "jacobians"  # or "vertices" (ablation: per-vertex offsets)
     vc: bool = True
     vc_stride: int = 16  # ViT patch stride for the view-consistency tokens (paper: 8 with B/32)
@@ -66,6 +67,8 @@ class DeformConfig:
                 raise ConfigError(f"{name}={v!r}: must be a finite number >= 0")
         if not isinstance(self.elev_beta, (int, float)) or not 0 < self.elev_beta < float("inf"):
             raise ConfigError(f"elev_beta={self.elev_beta!r}: must be a finite number > 0 (5: the reference's views)")
+        if not isinstance(self.flip_views, (int, float)) or not 0.0 <= self.flip_views <= 1.0:
+            raise ConfigError(f"flip_views={self.flip_views!r}: must be a share of the views in [0, 1]")
         if not self.lr > 0:
             raise ConfigError(f"lr={self.lr!r}: must be > 0")
         if not isinstance(self.lr_decay, (int, float)) or not 0.0 <= self.lr_decay <= 1.0:
@@ -88,7 +91,7 @@ PRESETS: dict[str, dict] = {
                   checkpoint_every=50),
     # demo: the bundled encoder on a ~1k-face mesh in a few minutes on 2 cores (README's main job)
     "demo": dict(encoder="bundled", cameras="framed", iters=200, views=6, res=128, spp=4, lr=0.02, vc_stride=8, vc_views=2,
-                 vc_every=2, snapshot_every=25, checkpoint_every=25),
+                 vc_every=2, flip_views=0.5, snapshot_every=25, checkpoint_every=25),
     # tiny: end-to-end checks and notebooks in CI (seconds)
     "tiny": dict(iters=4, views=2, res=32, spp=2, vc_stride=8, vc_every=1, snapshot_every=2, checkpoint_every=2,
                  encoder="tiny"),

@@ -116,28 +116,36 @@ class Deformation:
         """The random cameras, backgrounds and Mitsuba seeds of iteration t (deterministic)."""
         rng = np.random.default_rng([self.cfg.seed, t])
         cams = sample_cameras(rng, self.cfg.views, extent=extent, framed=self.cfg.cameras == "framed",
-                              elev_beta=self.cfg.elev_beta)
+                              elev_beta=self.cfg.elev_beta, flip=self.cfg.flip_views)
         bgs = [self.renderer.random_background(rng) for _ in cams]
         seeds = [int(x) for x in rng.integers(0, 2**31 - 2, size=len(cams))]
         return cams, bgs, seeds, rng
 
     def _vc_selection(self, cams, rng):
-        """Which views get patch tokens this iteration, and which pairs of them to compare."""
+        """Which views get patch tokens this iteration, and which pairs of them to compare. Views the
+        right way up are not paired with upside-down ones: their patch tokens differ by the turn."""
         k = len(cams)
         el = [c.elevation for c in cams]
         az = [c.azimuth for c in cams]
+        flip = np.array([c.upside_down for c in cams])
+
+        def same_way_up(pairs):
+            return [(i, j) for i, j in pairs if flip[i] == flip[j]]
+
         if self.cfg.vc_views == 0 or self.cfg.vc_views >= k:
-            return list(range(k)), close_view_pairs(el, az)
+            return list(range(k)), same_way_up(close_view_pairs(el, az))
         # greedy: a random anchor and its nearest views, until vc_views are chosen
         d_az = np.abs((np.subtract.outer(az, az) + 180.0) % 360.0 - 180.0)
-        dist = d_az + np.abs(np.subtract.outer(el, el))
+        dist = d_az + np.abs(np.subtract.outer(el, el)) + 1e3 * (flip[:, None] != flip[None, :])
         chosen = [int(rng.integers(k))]
         while len(chosen) < self.cfg.vc_views:
             rest = [i for i in range(k) if i not in chosen]
             chosen.append(min(rest, key=lambda i: dist[i, chosen].min()))
         chosen.sort()
         sel_el, sel_az = [el[i] for i in chosen], [az[i] for i in chosen]
-        pairs = close_view_pairs(sel_el, sel_az, max_elev=90.0, max_azim=90.0)
+        sel_flip = flip[chosen]
+        pairs = [(i, j) for i, j in close_view_pairs(sel_el, sel_az, max_elev=90.0, max_azim=90.0)
+                 if sel_flip[i] == sel_flip[j]]
         return chosen, pairs
 
     def vc_active(self, t: int) -> bool:

@@ -123,6 +123,25 @@ def test_random_cameras_follow_the_reference_distribution():
     assert 0 <= higher.min() and higher.max() <= 60 and 18 < higher.mean() < 22  # Beta(1,2)·60: mean 20
 
 
+def test_flipped_views_come_from_below_and_show_the_underside_as_a_top():
+    assert sample_cameras(np.random.default_rng(3), 50, flip=0.0) == sample_cameras(np.random.default_rng(3), 50)
+    cams = sample_cameras(np.random.default_rng(0), 400, flip=0.5)
+    flipped = [c for c in cams if c.upside_down]
+    assert 0.4 < len(flipped) / len(cams) < 0.6
+    assert all(c.elevation <= 0 and c.origin[1] <= 0 for c in flipped)
+    assert all(c.elevation >= 0 for c in cams if not c.upside_down)
+    for c in flipped[:20]:  # the light still comes from near the camera
+        to_cam = c.origin / np.linalg.norm(c.origin)
+        assert np.dot(-np.asarray(c.light_dir), to_cam) >= np.cos(np.radians(30.001))
+    # the bottom of a shape (y = -1) is at the top of a flipped view's image, its top at the bottom
+    top_bottom = np.array([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]])
+    up = Camera(-20.0, 30.0, 4.0, 45.0)
+    turned = Camera(-20.0, 30.0, 4.0, 45.0, upside_down=True)
+    assert up.project(top_bottom, 64)[0][0, 1] < up.project(top_bottom, 64)[0][1, 1]
+    assert turned.project(top_bottom, 64)[0][0, 1] > turned.project(top_bottom, 64)[0][1, 1]
+    np.testing.assert_allclose(turned.origin, up.origin)
+
+
 def test_fixed_cameras_and_backgrounds():
     names = [c.azimuth for c in fixed_cameras(("front", "side", "back"))]
     assert names == [0.0, 90.0, 180.0]

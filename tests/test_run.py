@@ -175,6 +175,26 @@ def test_view_elevations_follow_elev_beta(tmp_path, mesh_with_unreferenced):
         deform(mesh_with_unreferenced, "a cube", None, tmp_path / "bad", images=False, elev_beta=0, **TINY)
 
 
+def test_flipped_views_are_drawn_and_never_paired_with_upright_ones(tmp_path, mesh_with_unreferenced):
+    import types
+
+    from mideform.config import ConfigError, DeformConfig
+
+    for vc_views in (0, 2, 4):
+        stub = types.SimpleNamespace(cfg=DeformConfig(views=8, flip_views=0.5, vc_views=vc_views),
+                                     renderer=types.SimpleNamespace(random_background=lambda rng: None))
+        n_pairs = 0
+        for t in range(30):
+            cams, _, _, rng = Deformation.views(stub, t, 1.0)
+            sel, pairs = Deformation._vc_selection(stub, cams, rng)
+            assert all(cams[sel[i]].upside_down == cams[sel[j]].upside_down for i, j in pairs)
+            n_pairs += len(pairs)
+        assert n_pairs > 0
+    assert 0 < np.mean([c.upside_down for t in range(20) for c in Deformation.views(stub, t, 1.0)[0]]) < 1
+    with pytest.raises(ConfigError, match="flip_views=2"):
+        deform(mesh_with_unreferenced, "a cube", None, tmp_path / "bad", images=False, flip_views=2, **TINY)
+
+
 def test_ablations_run(tmp_path, mesh_with_unreferenced):
     s = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "v", param="vertices", vc=False, images=False, **TINY)
     assert "view_consistency" not in s["final_losses"] and s["final_losses"]["identity"] > 0
