@@ -129,11 +129,12 @@ class Deformation:
         az = [c.azimuth for c in cams]
         flip = np.array([c.upside_down for c in cams])
 
-        def same_way_up(pairs):
-            return [(i, j) for i, j in pairs if flip[i] == flip[j]]
+        def same_way_up(pairs, views):
+            """The pairs (indices into ``views``) whose two views are turned the same way."""
+            return [(i, j) for i, j in pairs if flip[views[i]] == flip[views[j]]]
 
         if self.cfg.vc_views == 0 or self.cfg.vc_views >= k:
-            return list(range(k)), same_way_up(close_view_pairs(el, az))
+            return list(range(k)), same_way_up(close_view_pairs(el, az), range(k))
         # greedy: a random anchor and its nearest views, until vc_views are chosen
         d_az = np.abs((np.subtract.outer(az, az) + 180.0) % 360.0 - 180.0)
         dist = d_az + np.abs(np.subtract.outer(el, el)) + 1e3 * (flip[:, None] != flip[None, :])
@@ -143,10 +144,7 @@ class Deformation:
             chosen.append(min(rest, key=lambda i: dist[i, chosen].min()))
         chosen.sort()
         sel_el, sel_az = [el[i] for i in chosen], [az[i] for i in chosen]
-        sel_flip = flip[chosen]
-        pairs = [(i, j) for i, j in close_view_pairs(sel_el, sel_az, max_elev=90.0, max_azim=90.0)
-                 if sel_flip[i] == sel_flip[j]]
-        return chosen, pairs
+        return chosen, same_way_up(close_view_pairs(sel_el, sel_az, max_elev=90.0, max_azim=90.0), chosen)
 
     def vc_active(self, t: int) -> bool:
         return self.cfg.vc and self.cfg.beta > 0 and self.cfg.views >= 2 and t % self.cfg.vc_every == 0
