@@ -156,7 +156,8 @@ class Deformation:
         start = n * (1.0 - d)
         if d <= 0 or t < start:
             return self.lr
-        return self.lr * 0.5 * (1.0 + np.cos(np.pi * (t + 1 - start) / (n - start + 1)))
+        # a Python float: a numpy scalar in the optimizer's state would make the checkpoint unloadable
+        return float(self.lr * 0.5 * (1.0 + np.cos(np.pi * (t + 1 - start) / (n - start + 1))))
 
     def step(self, t: int) -> StepResult:
         """Iteration t: losses, gradients, one Adam step (rolled back if anything is not finite)."""

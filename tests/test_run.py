@@ -155,6 +155,10 @@ def test_lr_decay_falls_over_the_last_part_of_the_run(tmp_path, mesh_with_unrefe
     assert lrs[:4] == [base] * 4  # constant until the last half
     assert all(a > b > 0 for a, b in zip(lrs[3:], lrs[4:]))  # then strictly falling, never 0
     assert lrs[-1] < 0.2 * base
+    # its checkpoint loads (a numpy step size in the optimizer's state once made torch.load refuse it)
+    again = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "d", images=False, iters=8, lr_decay=0.5,
+                   resume=True, **TINY)
+    assert again["iterations_done"] == 8
     with pytest.raises(ConfigError, match="lr_decay=1.5"):
         deform(mesh_with_unreferenced, "a cube", None, tmp_path / "bad", images=False, lr_decay=1.5, **TINY)
 
