@@ -90,8 +90,8 @@ PRESETS: dict[str, dict] = {
     "paper": dict(iters=2500, views=25, res=512, spp=8, vc_stride=8, vc_views=0, vc_every=1, snapshot_every=250,
                   checkpoint_every=50),
     # demo: the bundled encoder on a ~1k-face mesh in a few minutes on 2 cores (README's main job)
-    "demo": dict(encoder="bundled", cameras="framed", iters=200, views=6, res=128, spp=4, lr=0.02, vc_stride=8, vc_views=2,
-                 vc_every=2, flip_views=0.5, snapshot_every=25, checkpoint_every=25),
+    "demo": dict(encoder="bundled", cameras="framed", iters=200, views=6, res=128, spp=4, lr=0.02, lr_decay=0.5, vc_stride=8,
+                 vc_views=2, vc_every=2, beta=0.25, flip_views=0.5, snapshot_every=25, checkpoint_every=25),
     # tiny: end-to-end checks and notebooks in CI (seconds)
     "tiny": dict(iters=4, views=2, res=32, spp=2, vc_stride=8, vc_every=1, snapshot_every=2, checkpoint_every=2,
                  encoder="tiny"),
