@@ -6,7 +6,7 @@ the front (+z), 90 the right side (+x).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -133,7 +133,7 @@ def sample_cameras(
         el = -el if flipped else el
         c = Camera(el, az, dist, fov, upside_down=flipped)
         view_dir = -c.origin / np.linalg.norm(c.origin)
-        cams.append(Camera(el, az, dist, fov, tuple(_light_near(view_dir, rng, light_spread)), upside_down=flipped))
+        cams.append(replace(c, light_dir=tuple(_light_near(view_dir, rng, light_spread))))
     return cams
 
 
@@ -159,5 +159,4 @@ def with_key_light(c: Camera) -> Camera:
     """The camera with a key light from above-left of it, so that previews and figures show shape."""
     view_dir = -c.origin / np.linalg.norm(c.origin)
     light = view_dir + 0.4 * np.cross(view_dir, c.up) - 0.4 * c.up
-    return Camera(c.elevation, c.azimuth, c.distance, c.fov, tuple(light / np.linalg.norm(light)), c.target,
-                  c.upside_down)
+    return replace(c, light_dir=tuple(light / np.linalg.norm(light)))

@@ -190,22 +190,25 @@ def _surface(kind: str, V: np.ndarray, P: np.ndarray, rng: np.random.Generator, 
     raise ValueError(f"unknown surface {kind!r}")
 
 
+def _strength(usual: float, kind: str, rng: np.random.Generator, weak: bool) -> float:
+    """``usual`` (already drawn), or when ``weak`` a strength drawn from ``MILD[kind]`` after it, so that
+    mild=0 leaves the random stream as it was."""
+    return rng.uniform(*MILD[kind]) if weak else usual
+
+
 def _deform(kind: str, V: np.ndarray, rng: np.random.Generator, weak: bool = False) -> np.ndarray:
     """Taper, bend or twist V (n,3) along y (``weak``: at a strength from ``MILD``)."""
     x, y, z = V.T.copy()
     t = (y - y.min()) / max(np.ptp(y), 1e-9)  # 0 at the bottom, 1 at the top
-    # the usual draw comes first even when weak, so that mild=0 leaves the random stream as it was
     if kind == "tapered":
-        f = rng.uniform(0.55, 0.8)
-        s = 1 - (rng.uniform(*MILD[kind]) if weak else f) * t
+        s = 1 - _strength(rng.uniform(0.55, 0.8), kind, rng, weak) * t
         return np.c_[x * s, y, z * s]
     if kind == "bent":
         f, sign = rng.uniform(0.5, 0.8), rng.choice([-1, 1])
-        k = (rng.uniform(*MILD[kind]) if weak else f) * sign
+        k = _strength(f, kind, rng, weak) * sign
         return np.c_[x + k * (y - y.min()) ** 2 * 0.6, y, z]
     if kind == "twisted":
-        f = rng.uniform(1.6, 2.6)
-        a = (rng.uniform(*MILD[kind]) if weak else f) * (t - 0.5)
+        a = _strength(rng.uniform(1.6, 2.6), kind, rng, weak) * (t - 0.5)
         return np.c_[x * np.cos(a) - z * np.sin(a), y, x * np.sin(a) + z * np.cos(a)]
     raise ValueError(f"unknown deformation {kind!r}")
 
@@ -215,8 +218,7 @@ def _size(kind: str, V: np.ndarray, rng: np.random.Generator, weak: bool = False
     # "long" differ by how much one horizontal axis is stretched, not by which one.
     f = {"tall": rng.uniform(2.0, 2.8), "flat": rng.uniform(2.0, 2.8), "wide": rng.uniform(1.5, 1.9),
          "long": rng.uniform(2.6, 3.4)}[kind]
-    if weak:
-        f = rng.uniform(*MILD[kind])
+    f = _strength(f, kind, rng, weak)
     scale = {"tall": [1, f, 1], "wide": [f, 1, 1], "flat": [1, 1 / f, 1], "long": [f, 1, 1]}[kind]
     return V * scale
 
