@@ -40,8 +40,10 @@ def test_tall_and_flat_change_the_proportions(tmp_path, word, sign):
 
 def test_jacobians_fold_fewer_faces_than_vertex_offsets(tmp_path):
     """At 100 iterations: vertex offsets fold faces from about the 25th (0.4 % of them, seed 0; 4 %
-    at 100); at 60 of lr 0.01 (the demo's earlier rate) they sometimes had not folded yet."""
+    at 100); at 60 of lr 0.01 (the demo's earlier rate) they sometimes had not folded yet. The full
+    step size throughout (lr_decay 0), as those figures were measured: with the preset's decay over
+    the last 50 of 100 iterations, vertex offsets folded no face in one run of the suite."""
     F = SOURCE[1]
-    V_jacobians = _run(tmp_path, "a cube", "jacobians", iters=100)
-    V_vertices = _run(tmp_path, "a cube", "vertices", param="vertices", iters=100)
+    V_jacobians = _run(tmp_path, "a cube", "jacobians", iters=100, lr_decay=0.0)
+    V_vertices = _run(tmp_path, "a cube", "vertices", param="vertices", iters=100, lr_decay=0.0)
     assert self_intersections(V_jacobians, F)["face_ratio"] < self_intersections(V_vertices, F)["face_ratio"]
