@@ -18,8 +18,8 @@ import time
 import numpy as np
 import torch
 
-from mideform.poisson import PoissonSolver
-from mideform.shapes import icosphere
+from mideform.geometry.poisson import PoissonSolver
+from mideform.geometry.shapes import icosphere
 
 
 def _mean_time(fn, repeats):

@@ -15,9 +15,9 @@ import time
 import numpy as np
 import torch
 
-from mideform.cameras import sample_cameras
-from mideform.render import Renderer
-from mideform.shapes import icosphere
+from mideform.render.cameras import sample_cameras
+from mideform.render.renderer import Renderer
+from mideform.geometry.shapes import icosphere
 
 
 def time_view(renderer, V, cams, bgs, repeats):

@@ -16,11 +16,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from mideform.cameras import sample_cameras
-from mideform.metrics import chamfer_to_cube
-from mideform.optimize import linear_to_srgb
-from mideform.render import Renderer
-from mideform.shapes import _base, icosphere
+from mideform.render.cameras import sample_cameras
+from mideform.evaluate.metrics import chamfer_to_cube
+from mideform.render.colour import linear_to_srgb
+from mideform.render.renderer import Renderer
+from mideform.geometry.shapes import _base, icosphere
 
 PROMPTS = ["a cube", "a sphere", "a tall sphere", "a box", "a tall box", "a cone", "a capsule", "a bumpy sphere"]
 
@@ -57,10 +57,10 @@ def main():
     p.add_argument("--res", type=int, default=128)
     a = p.parse_args()
     if a.weights:
-        import mideform.encoders.clip as clip
+        import mideform.guidance.encoders.clip as clip
 
         clip.BUNDLED_WEIGHTS = a.weights  # bundled_encoder() reads the config beside the weights
-    from mideform.encoders import load_encoder
+    from mideform.guidance.encoders import load_encoder
 
     enc = load_encoder(a.encoder)
     text = F.normalize(enc.encode_text(PROMPTS), dim=-1)

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from mideform.mesh import load_mesh
-from mideform.metrics import aspect_ratio, chamfer_to_cube, self_intersections
+from mideform.geometry.mesh import load_mesh
+from mideform.evaluate.metrics import aspect_ratio, chamfer_to_cube, self_intersections
 from mideform.run import deform
-from mideform.shapes import icosphere
+from mideform.geometry.shapes import icosphere
 
 SOURCE = icosphere(3)
 

@@ -18,13 +18,13 @@ __all__ = ["main"]
 
 def _user_errors():
     """Exception types whose message is meant for the user (imported lazily: they pull in heavy modules)."""
-    from .backend import BackendError
+    from .render.backend import BackendError
     from .config import ConfigError
-    from .encoders import EncoderError
-    from .mesh import MeshError
-    from .render import SceneError
+    from .guidance.encoders import EncoderError
+    from .geometry.mesh import MeshError
+    from .render.renderer import SceneError
     from .run import RunError
-    from .sweep import ManifestError
+    from .evaluate.sweep import ManifestError
 
     return (MeshError, ConfigError, EncoderError, SceneError, RunError, BackendError, ManifestError)
 
@@ -32,8 +32,8 @@ def _user_errors():
 # --- inspect -----------------------------------------------------------------------------------
 def inspect_mesh(path) -> dict:
     """The ``mideform inspect`` report of a mesh file (a dict, printed as JSON)."""
-    from .mesh import load_mesh, normalize
-    from .poisson import PoissonSolver
+    from .geometry.mesh import load_mesh, normalize
+    from .geometry.poisson import PoissonSolver
 
     m = load_mesh(path)
     V, _ = normalize(m.V)
@@ -60,8 +60,8 @@ def inspect_mesh(path) -> dict:
 # --- metrics -----------------------------------------------------------------------------------
 def metrics_report(mesh, source=None) -> dict:
     """The ``mideform metrics`` report: mesh_metrics of a file, with a source of the same connectivity."""
-    from .mesh import MeshError, load_mesh
-    from .metrics import mesh_metrics
+    from .geometry.mesh import MeshError, load_mesh
+    from .evaluate.metrics import mesh_metrics
 
     m = load_mesh(mesh)
     V_src = None
@@ -83,10 +83,10 @@ def render_previews(mesh, out, scene=None, views=None, res=256, spp=16) -> list[
 
     views : None for front, side, back, top; or a number N of views evenly spaced in azimuth.
     """
-    from .cameras import Camera, fixed_cameras, with_key_light
-    from .mesh import load_mesh, normalize
+    from .render.cameras import Camera, fixed_cameras, with_key_light
+    from .geometry.mesh import load_mesh, normalize
     from .outputs import preview_images, save_png
-    from .render import Renderer
+    from .render.renderer import Renderer
 
     if isinstance(mesh, (tuple, list)):
         V, F = mesh
@@ -243,20 +243,20 @@ def _dispatch(args) -> int:
         print(json.dumps(metrics_report(args.mesh, args.source), indent=2))
         return 0
     if args.command == "sweep":
-        from .sweep import sweep
+        from .evaluate.sweep import sweep
 
         result = sweep(args.manifest, args.out, workers=args.workers, scheduler=args.scheduler,
                        eval_encoder=args.eval_encoder, log=lambda m: print(m, file=sys.stderr))
         print((Path(args.out) / "variants.md").read_text() if result["variants"] else "no row finished")
         return 0
     if args.command == "bench":
-        from .bench import run_bench
+        from .evaluate.bench import run_bench
 
         run_bench(args)
         return 0
     if args.command == "demo":
         from .run import deform
-        from .shapes import make_shape
+        from .geometry.shapes import make_shape
 
         try:
             V, F = make_shape(args.shape, 3)

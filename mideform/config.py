@@ -9,7 +9,7 @@ import tomllib
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
-from .cameras import REFERENCE_ELEV_BETA
+from .render.cameras import REFERENCE_ELEV_BETA
 
 __all__ = ["DeformConfig", "PRESETS", "resolve_config", "ConfigError"]
 

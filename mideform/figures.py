@@ -13,10 +13,12 @@ import numpy as np
 import torch
 from PIL import Image
 
-from .cameras import Camera, framing_distance, with_key_light
-from .mesh import correspondence_colors
-from .outputs import atomic_write_bytes, save_png, to_uint8
-from .render import SCENES_DIR, Renderer
+from .render.cameras import Camera, framing_distance, with_key_light
+from .geometry.mesh import correspondence_colors
+from .atomic import atomic_write_bytes
+from .outputs import save_png
+from .render.colour import to_uint8
+from .render.renderer import SCENES_DIR, Renderer
 
 __all__ = ["color_renderer", "turntable_gif", "side_by_side", "snapshot_strip", "loss_curves", "write_figures"]
 

@@ -1,41 +1,25 @@
 """What a run writes: meshes in the input's frame and vertex order, colour PLYs, PNG previews, JSON.
 
-All writes are atomic (temporary file, then rename), so a killed run never leaves a broken file.
+All writes go through ``mideform.atomic``, so a killed run never leaves a broken file.
 """
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
 from PIL import Image
 
-from .cameras import fixed_cameras
-from .mesh import correspondence_colors, write_obj, write_ply
-from .render import BACKGROUND_SIZE
+from .atomic import atomic_write_bytes
+from .render.cameras import fixed_cameras
+from .render.colour import to_uint8
+from .geometry.mesh import correspondence_colors, write_obj, write_ply
+from .render.renderer import BACKGROUND_SIZE
 
-__all__ = ["linear_to_srgb", "atomic_write_bytes", "write_json", "save_png", "preview_images", "write_mesh_outputs",
-           "to_uint8"]
+__all__ = ["write_json", "save_png", "preview_images", "write_mesh_outputs"]
 
 PREVIEW_BACKGROUND = 0.8  # light grey, uniform: previews are for looking, not for the encoder
-
-
-def atomic_write_bytes(path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def write_json(path, obj) -> None:
@@ -52,18 +36,6 @@ def _jsonable(x):
     if isinstance(x, Path):
         return str(x)
     raise TypeError(f"not JSON serialisable: {type(x).__name__}")
-
-
-def linear_to_srgb(x: torch.Tensor) -> torch.Tensor:
-    """Linear radiance -> sRGB in [0,1] (renders are linear; encoders and eyes expect sRGB)."""
-    x = x.clamp(0.0, 1.0)
-    return torch.where(x <= 0.0031308, 12.92 * x, 1.055 * x.clamp_min(0.0031308) ** (1 / 2.4) - 0.055)
-
-
-def to_uint8(img) -> np.ndarray:
-    """(H,W,3) linear float image (tensor or array) -> sRGB uint8."""
-    x = linear_to_srgb(torch.as_tensor(img).detach().float())
-    return (x * 255 + 0.5).to(torch.uint8).numpy()
 
 
 def save_png(path, img: np.ndarray) -> None:

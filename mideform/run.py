@@ -20,10 +20,11 @@ from tqdm import tqdm
 from . import __version__
 from .config import DeformConfig, resolve_config
 from .figures import write_figures
-from .mesh import LoadedMesh, MeshError, load_mesh, normalize, write_obj
-from .optimize import STAGES, Deformation
-from .outputs import atomic_write_bytes, preview_images, save_png, write_json, write_mesh_outputs
-from .render import parse_scene_xml
+from .geometry.mesh import LoadedMesh, MeshError, load_mesh, normalize, write_obj
+from .optimize.deformation import STAGES, Deformation
+from .atomic import atomic_write_bytes
+from .outputs import preview_images, save_png, write_json, write_mesh_outputs
+from .render.renderer import parse_scene_xml
 
 __all__ = ["deform", "RunError", "Interrupted", "load_input"]
 
@@ -69,7 +70,7 @@ def load_input(path):
 
 def from_arrays(V, F, name="mesh") -> LoadedMesh:
     """A LoadedMesh for arrays given in code (nothing dropped, file order = given order)."""
-    from .mesh import mesh_report
+    from .geometry.mesh import mesh_report
 
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
@@ -146,7 +147,7 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
     Mirrors ``mideform deform``; raises MeshError / ConfigError / EncoderError / RunError for bad
     input, ``Interrupted`` after Ctrl-C (outputs and checkpoint written).
     """
-    from .encoders import EncoderError, load_encoder
+    from .guidance.encoders import EncoderError, load_encoder
 
     if isinstance(encoder, str):  # a spec, like --encoder; else an Encoder object (or None)
         settings["encoder"], encoder = encoder, None
@@ -163,7 +164,7 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
     identity = _identity(cfg, label)
     do_resume = _prepare_out(out, identity, resume)
     if encoder is None and cfg.encoder == "auto":
-        from .encoders import auto_encoder
+        from .guidance.encoders import auto_encoder
 
         encoder, note = auto_encoder()
         if note:

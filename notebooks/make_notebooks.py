@@ -23,9 +23,9 @@ QUICKSTART = [
     ("md", "# mideform quickstart\n\nLoad a mesh, preview it, deform it towards a text prompt, look at the "
            "renders and the loss curve, and write the result."),
     ("code", SETUP),
-    ("md", "## A mesh\nAny OBJ/PLY/OFF works (`mideform.mesh.load_mesh`); here a procedural sphere, written to disk."),
-    ("code", '''from mideform.shapes import icosphere
-from mideform.mesh import write_obj, load_mesh
+    ("md", "## A mesh\nAny OBJ/PLY/OFF works (`mideform.geometry.mesh.load_mesh`); here a procedural sphere, written to disk."),
+    ("code", '''from mideform.geometry.shapes import icosphere
+from mideform.geometry.mesh import write_obj, load_mesh
 from mideform.cli import inspect_mesh, render_previews
 V, F = icosphere(2 if TINY else 3)
 (OUT / "quickstart").mkdir(parents=True, exist_ok=True)
@@ -64,7 +64,7 @@ CLIP = [
     ("md", "## Where weights come from\n`--encoder ViT-B-32` looks in the Hugging Face cache (`HF_HOME`); "
            "`--encoder ViT-B-32:/path/open_clip_model.safetensors` takes a file; `MIDEFORM_ALLOW_DOWNLOAD=1` lets "
            "open_clip fetch it once. Without them you get one line saying what is missing:"),
-    ("code", '''from mideform.encoders import EncoderError, load_encoder
+    ("code", '''from mideform.guidance.encoders import EncoderError, load_encoder
 try:
     load_encoder("ViT-B-32:openai")
     print("CLIP ViT-B/32 weights found")
@@ -81,8 +81,8 @@ for prompt in ["a giraffe", "a 3D render of a tall twisted box", "a " + "very " 
     ("md", "## α: how far the shape may move\nLarger α keeps the Jacobians closer to the source's; we measure the mean vertex displacement."),
     ("code", '''import numpy as np
 from mideform.run import deform
-from mideform.mesh import load_mesh
-from mideform.shapes import icosphere
+from mideform.geometry.mesh import load_mesh
+from mideform.geometry.shapes import icosphere
 V, F = icosphere(2)
 moved = {}
 for alpha in (0.05, 0.5, 5.0):
@@ -98,8 +98,8 @@ ABLATIONS = [
            "small set, through `mideform sweep`: self-intersections, distortion and CLIP R-precision per variant."),
     ("code", SETUP),
     ("code", '''import yaml
-from mideform.mesh import write_obj
-from mideform.shapes import icosphere, attributed_shape
+from mideform.geometry.mesh import write_obj
+from mideform.geometry.shapes import icosphere, attributed_shape
 import numpy as np
 folder = OUT / "ablations"
 folder.mkdir(parents=True, exist_ok=True)
@@ -112,7 +112,7 @@ for mesh, prompt in (("sphere.obj", "a cube"), ("capsule.obj", "a tall cone")):
         rows.append({"mesh": mesh, "prompt": prompt, "base_prompt": "a sphere", "options": dict(opts, **variant)})
 (folder / "manifest.yaml").write_text(yaml.safe_dump(rows))
 print(len(rows), "rows")'''),
-    ("code", '''from mideform.sweep import sweep
+    ("code", '''from mideform.evaluate.sweep import sweep
 result = sweep(folder / "manifest.yaml", folder / "sweep", eval_encoder=ENCODER, log=lambda m: None)
 print((folder / "sweep" / "variants.md").read_text())'''),
     ("code", '''from IPython.display import Image, display

@@ -6,8 +6,8 @@ import pytest
 from PIL import Image
 
 from mideform.cli import main
-from mideform.mesh import write_obj
-from mideform.shapes import icosphere
+from mideform.geometry.mesh import write_obj
+from mideform.geometry.shapes import icosphere
 
 BAD = Path(__file__).parent / "data" / "mesh" / "bad"
 

@@ -1,4 +1,4 @@
-"""mideform.encoders: shapes, the strided patch-token replay against open_clip's own forward,
+"""mideform.guidance.encoders: shapes, the strided patch-token replay against open_clip's own forward,
 gradients, prompt checks, spec parsing and weights lookup. Tiny random models only; no network."""
 import os
 
@@ -12,7 +12,7 @@ import torch
 import torch.nn.functional as F
 from safetensors.torch import save_file
 
-from mideform.encoders import (
+from mideform.guidance.encoders import (
     ClipEncoder,
     Encoder,
     EncoderError,
@@ -368,7 +368,7 @@ def test_random_vit_b32_dense_tokens():
 
 
 def test_one_pass_embedding_and_tokens_match_separate_calls():
-    from mideform.encoders import tiny_encoder
+    from mideform.guidance.encoders import tiny_encoder
 
     enc = tiny_encoder(layers=3, patch_size=16, image_size=64)
     images = torch.rand(2, 3, 64, 64)

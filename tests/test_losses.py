@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import torch
 
-from mideform.losses import (
+from mideform.guidance.losses import (
     clip_loss,
     close_view_pairs,
     DELTA_EPS,

@@ -1,4 +1,4 @@
-"""mideform.mesh: hand cases, bad input, repair, reports, normalisation, writers, shared meshes."""
+"""mideform.geometry.mesh: hand cases, bad input, repair, reports, normalisation, writers, shared meshes."""
 from __future__ import annotations
 
 import dataclasses
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from conftest import shared_mesh_paths
 
-from mideform.mesh import (
+from mideform.geometry.mesh import (
     MeshError,
     NormalizeTransform,
     correspondence_colors,
@@ -523,9 +523,21 @@ def test_writers_reject_bad_arrays(tmp_path, V, F, colors, fragment):
     assert os.listdir(tmp_path) == []
 
 
-def test_write_into_missing_folder(tmp_path):
-    with pytest.raises(MeshError, match="does not exist: create it first"):
-        write_obj(tmp_path / "no" / "m.obj", TETRAHEDRON_V, TETRAHEDRON_F)
+def test_write_into_missing_folder_creates_it_with_plain_permissions(tmp_path):
+    path = tmp_path / "no" / "m.obj"
+    write_obj(path, TETRAHEDRON_V, TETRAHEDRON_F)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask  # as a plain open() would give
+    assert os.listdir(path.parent) == ["m.obj"]  # no temporary file left
+
+
+def test_write_where_a_folder_cannot_be_made(tmp_path):
+    from mideform.atomic import WriteError
+
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(WriteError, match="cannot create folder"):
+        write_obj(tmp_path / "file" / "m.obj", TETRAHEDRON_V, TETRAHEDRON_F)
 
 
 # ---------------------------------------------------------------------------------------------

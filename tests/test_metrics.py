@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from mideform.cli import main
-from mideform.mesh import write_obj
-from mideform.metrics import (aspect_ratio, chamfer, chamfer_to_cube, distortion, face_orientation, mesh_metrics,
+from mideform.geometry.mesh import write_obj
+from mideform.evaluate.metrics import (aspect_ratio, chamfer, chamfer_to_cube, distortion, face_orientation, mesh_metrics,
                               self_intersections, volume)
-from mideform.shapes import cube, icosphere
+from mideform.geometry.shapes import cube, icosphere
 
 
 def test_two_crossing_triangles_intersect_once():

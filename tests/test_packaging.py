@@ -22,7 +22,7 @@ def test_wheel_has_the_scenes_and_weights(tmp_path):
     # the installed package finds them there
     unpacked = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(unpacked)
-    code = "import mideform.render as r; print(r.DEFAULT_SCENE)"
+    code = "import mideform.render.renderer as r; print(r.DEFAULT_SCENE)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path,
                          env={"PYTHONPATH": str(unpacked), "PATH": "/usr/bin:/bin"}, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from mideform.jacobians import face_areas, gradient_operator, jacobians, stack, unstack
-from mideform.poisson import PoissonSolver
-from mideform.shapes import icosphere
+from mideform.geometry.jacobians import face_areas, gradient_operator, jacobians, stack, unstack
+from mideform.geometry.poisson import PoissonSolver
+from mideform.geometry.shapes import icosphere
 
 
 def relative_error(A, B):
@@ -47,7 +47,7 @@ def test_round_trip_sphere():
 
 
 def test_round_trip_every_shared_mesh(shared_meshes):
-    from mideform.mesh import load_mesh
+    from mideform.geometry.mesh import load_mesh
 
     paths = sorted(shared_meshes.glob("*.obj"))
     assert len(paths) == 16

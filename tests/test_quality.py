@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from mideform.mesh import load_mesh
-from mideform.metrics import aspect_ratio, chamfer_to_cube, self_intersections
+from mideform.geometry.mesh import load_mesh
+from mideform.evaluate.metrics import aspect_ratio, chamfer_to_cube, self_intersections
 from mideform.run import deform
-from mideform.shapes import icosphere
+from mideform.geometry.shapes import icosphere
 
 SOURCE = icosphere(3)  # 1,280 faces
 ITERS = 60  # of the demo preset's 200; the thresholds below are about half the full run's effect

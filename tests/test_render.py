@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 import torch
 
-from mideform.backgrounds import KINDS, random_background
-from mideform.cameras import Camera, fixed_cameras, sample_cameras
-from mideform.render import Renderer, SceneError
-from mideform.shapes import icosphere
+from mideform.render.backgrounds import KINDS, random_background
+from mideform.render.cameras import Camera, fixed_cameras, sample_cameras
+from mideform.render.renderer import Renderer, SceneError
+from mideform.geometry.shapes import icosphere
 
 DATA = Path(__file__).parent / "data"
 SILHOUETTE = DATA / "silhouette.xml"

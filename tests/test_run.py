@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from mideform.cli import main
-from mideform.mesh import load_mesh, write_obj
-from mideform.optimize import Deformation
+from mideform.geometry.mesh import load_mesh, write_obj
+from mideform.optimize.deformation import Deformation
 from mideform.run import deform
-from mideform.shapes import icosphere
+from mideform.geometry.shapes import icosphere
 
 TINY = dict(preset="tiny", progress=False)
 
@@ -104,7 +104,7 @@ def test_kill_9_then_resume(tmp_path, mesh_with_unreferenced):
     deform(mesh_with_unreferenced, "a cube", None, tmp_path / "straight", images=False, **TINY)
     script = textwrap.dedent(f"""
         import os, signal
-        from mideform.optimize import Deformation
+        from mideform.optimize.deformation import Deformation
         from mideform.run import deform
         real = Deformation.step
         def step(self, t):
@@ -126,7 +126,7 @@ def test_kill_9_then_resume(tmp_path, mesh_with_unreferenced):
 
 
 def test_non_finite_step_is_rolled_back(tmp_path, mesh_with_unreferenced):
-    from mideform.encoders import load_encoder
+    from mideform.guidance.encoders import load_encoder
 
     enc = load_encoder("tiny")
     real_encode = enc.encode_image
@@ -167,7 +167,7 @@ def test_view_elevations_follow_elev_beta(tmp_path, mesh_with_unreferenced):
     import types
 
     from mideform.config import ConfigError, DeformConfig
-    from mideform.optimize import Deformation
+    from mideform.optimize.deformation import Deformation
 
     # Deformation.views needs only the config and a background sampler
     for beta, lo, hi in ((5.0, 8, 12), (2.0, 18, 22)):
@@ -266,7 +266,7 @@ def test_top_level_deform_is_the_run_function():
 
 
 def test_framed_cameras_fill_the_view_and_bad_camera_mode_is_refused(tmp_path, mesh_with_unreferenced):
-    from mideform.cameras import sample_cameras
+    from mideform.render.cameras import sample_cameras
     from mideform.config import ConfigError, resolve_config
 
     rng = np.random.default_rng(0)

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from mideform.cameras import fixed_cameras
-from mideform.mesh import correspondence_colors
-from mideform.render import SCENES_DIR, Renderer
-from mideform.shapes import icosphere
+from mideform.render.cameras import fixed_cameras
+from mideform.geometry.mesh import correspondence_colors
+from mideform.render.renderer import SCENES_DIR, Renderer
+from mideform.geometry.shapes import icosphere
 
 SCENES = sorted(SCENES_DIR.glob("*.xml"))
 

@@ -3,7 +3,7 @@ import igl
 import numpy as np
 import pytest
 
-from mideform.shapes import (DEFORMS, FAMILIES, SIZES, SURFACES, attributed_shape, caption, cube, icosphere,
+from mideform.geometry.shapes import (DEFORMS, FAMILIES, SIZES, SURFACES, attributed_shape, caption, cube, icosphere,
                              make_shape, torus)
 
 
@@ -15,7 +15,7 @@ def test_icosphere_counts_and_radius():
 
 
 def test_cube_and_torus_are_closed_manifolds():
-    from mideform.mesh import mesh_report
+    from mideform.geometry.mesh import mesh_report
 
     for V, F in (cube(2), torus()):
         r = mesh_report(V, F)
@@ -43,7 +43,7 @@ def test_size_attributes_change_proportions():
 
 
 def test_rounded_edges_lie_between_sphere_and_box():
-    from mideform.metrics import chamfer_to_cube
+    from mideform.evaluate.metrics import chamfer_to_cube
 
     rng = np.random.default_rng(3)
     P, F = icosphere(3)
@@ -65,7 +65,7 @@ def test_edges_override_the_random_roundness():
     P, F = icosphere(3)
     sharp = attributed_shape("box", rng=np.random.default_rng(0), subdivisions=3, edges=np.inf)[0]
     soft = attributed_shape("box", rng=np.random.default_rng(0), subdivisions=3, edges=4.0)[0]
-    from mideform.metrics import chamfer_to_cube
+    from mideform.evaluate.metrics import chamfer_to_cube
 
     assert chamfer_to_cube(sharp, F) < 0.02 < chamfer_to_cube(soft, F) < chamfer_to_cube(P, F)
     # a sphere has no edges: the exponent is ignored
@@ -75,7 +75,7 @@ def test_edges_override_the_random_roundness():
 
 
 def test_mild_strengths_lie_below_the_usual_range_and_leave_mild_0_as_it_was():
-    from mideform.shapes import MILD
+    from mideform.geometry.shapes import MILD
 
     def aspect(V):
         e = np.ptp(V, axis=0)

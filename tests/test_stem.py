@@ -1,10 +1,10 @@
-"""mideform.encoders.stem: the convolutional ViT stem, its reduced-stride tokens and its loading."""
+"""mideform.guidance.encoders.stem: the convolutional ViT stem, its reduced-stride tokens and its loading."""
 import pytest
 import torch
 
-from mideform.encoders import ClipEncoder, EncoderError
-from mideform.encoders.clip import tiny_config
-from mideform.encoders.stem import ConvStem
+from mideform.guidance.encoders import ClipEncoder, EncoderError
+from mideform.guidance.encoders.clip import tiny_config
+from mideform.guidance.encoders.stem import ConvStem
 
 
 def _stem(seed=0):

@@ -3,9 +3,9 @@ import csv
 
 import pytest
 
-from mideform.mesh import write_obj
-from mideform.shapes import icosphere
-from mideform.sweep import ManifestError, read_manifest, sweep
+from mideform.geometry.mesh import write_obj
+from mideform.geometry.shapes import icosphere
+from mideform.evaluate.sweep import ManifestError, read_manifest, sweep
 
 
 @pytest.fixture

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import torch
 
-from mideform.encoders.clip import ClipEncoder
+from mideform.guidance.encoders.clip import ClipEncoder
 
 SCRIPT = Path(__file__).parents[1] / "training" / "train_bundled.py"
 

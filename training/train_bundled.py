@@ -10,7 +10,7 @@ boxes *below* the sphere for "a cube", so "a cube" could not pull a sphere towar
 tried as a third stage (``--mild`` also as a single run from scratch) and not shipped: sphere →
 "a cube" got worse with each (``benchmarks/results/cube_tuning.md``).
 
-Data: shapes from ``mideform.shapes.attributed_shape`` (7 families × size × deformation/surface
+Data: shapes from ``mideform.geometry.shapes.attributed_shape`` (7 families × size × deformation/surface
 attributes), rendered by mideform's own renderer with the random cameras (``--camera framed``: as
 ``mideform deform --cameras framed`` and the demo preset), lights and backgrounds that deformation
 uses, captioned from their parameters ("a tall twisted box"). Some size + modifier combinations
@@ -40,11 +40,11 @@ import torch.nn.functional as F
 from safetensors.torch import save_file
 from tqdm import tqdm
 
-from mideform.cameras import REFERENCE_ELEV_BETA, sample_cameras
-from mideform.encoders.clip import ClipEncoder
-from mideform.outputs import to_uint8
-from mideform.render import Renderer
-from mideform.shapes import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
+from mideform.render.cameras import REFERENCE_ELEV_BETA, sample_cameras
+from mideform.guidance.encoders.clip import ClipEncoder
+from mideform.render.colour import to_uint8
+from mideform.render.renderer import Renderer
+from mideform.geometry.shapes import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
                              attributed_shape, caption, icosphere, torus)
 
 MODEL_CONFIG = {
@@ -453,7 +453,7 @@ text transformer {meta['model_config']['text_cfg']}; embedding {meta['model_conf
 **Data.** {d['shapes']} procedural shapes ({', '.join(d['families'])}; sizes {', '.join(d['sizes'])};
 modifiers {', '.join(d['deforms'] + d['surfaces'])}), {d['views_per_shape']} views each
 ({d['train_images']} images, {d['render_res']}² at {d['spp']} spp, `{settings['camera']}` cameras of
-`mideform.cameras.sample_cameras`, its lights and random backgrounds), captioned from their parameters:
+`mideform.render.cameras.sample_cameras`, its lights and random backgrounds), captioned from their parameters:
 {len(d['train_captions'])} training captions. Held out: {len(d['held_out_captions'])} size + modifier
 combinations whose captions are never trained on ({', '.join(d['held_out_captions'])}), rendered
 {settings['held_out_instances']} times each from new shape instances.

@@ -15,7 +15,6 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import os
-import secrets
 import sys
 import tempfile
 from dataclasses import dataclass
@@ -26,6 +25,8 @@ import igl
 import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
+
+from ..atomic import atomic_write
 
 __all__ = [
     "MeshError",
@@ -909,34 +910,6 @@ def _checked_for_writing(V, F) -> tuple[np.ndarray, np.ndarray]:
     return V, F
 
 
-def _atomic_write(path, write: Callable[[str], None]) -> None:
-    """Run ``write(tmp)`` on a temporary file next to ``path``, then move it onto ``path``.
-
-    A crash part-way leaves the old file (or none), never a half-written mesh.
-    """
-    label = str(path)
-    path = Path(path)
-    folder = path.parent
-    if not folder.is_dir():
-        raise MeshError(f"{label}: folder {str(folder)!r} does not exist: create it first")
-    tmp = folder / f".{path.name}.{secrets.token_hex(4)}.tmp"
-    try:
-        # os.open with mode 0o666 lets the umask decide permissions, like a plain open()
-        os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
-    except OSError as e:
-        raise MeshError(
-            f"{label}: cannot write in {str(folder)!r} ({e.strerror}): choose another folder"
-        ) from None
-    try:
-        write(str(tmp))
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def write_obj(path, V, F) -> None:
     """Write a triangle mesh as OBJ, atomically; positions to 17 digits (exact round trip).
 
@@ -958,7 +931,7 @@ def write_obj(path, V, F) -> None:
         reason = " ".join(captured.text.split())[:120] or "no reason given"
         raise MeshError(f"{path}: libigl could not write it ({reason}): check the disk")
 
-    _atomic_write(path, write)
+    atomic_write(path, write)
 
 
 def write_ply(path, V, F, colors=None) -> None:
@@ -1002,7 +975,7 @@ def write_ply(path, V, F, colors=None) -> None:
             f.write(vertices.tobytes())
             f.write(faces.tobytes())
 
-    _atomic_write(path, write)
+    atomic_write(path, write)
 
 
 def _colors_uint8(colors, n: int) -> np.ndarray:

@@ -21,7 +21,7 @@ from .backend import mitsuba
 from .backgrounds import random_background
 from .cameras import Camera
 
-_PACKAGE = Path(__file__).resolve().parent
+_PACKAGE = Path(__file__).resolve().parents[1]  # mideform/
 # a checkout (and an editable install) reads the repository's scenes/; a wheel installs them
 # as mideform/scenes (pyproject.toml's package-dir)
 SCENES_DIR = next((p for p in (_PACKAGE.parent / "scenes", _PACKAGE / "scenes") if (p / "default.xml").is_file()),

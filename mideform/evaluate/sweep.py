@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import DeformConfig
+from ..config import DeformConfig
 
 __all__ = ["Row", "read_manifest", "run_row", "sweep", "variant_of", "ManifestError"]
 
@@ -180,11 +180,11 @@ def run_row(row: Row, out: str, eval_encoder: str = "auto", threads: int | None 
             import torch
 
             torch.set_num_threads(threads)
-        from .encoders import load_encoder
-        from .evaluation import eval_embeddings
-        from .mesh import load_mesh, normalize
+        from ..guidance.encoders import load_encoder
+        from .rprecision import eval_embeddings
+        from ..geometry.mesh import load_mesh, normalize
         from .metrics import mesh_metrics
-        from .run import deform
+        from ..run import deform
 
         opts = dict(row.options)
         preset = opts.pop("preset", "cpu")
@@ -276,8 +276,8 @@ def _tables(results, out: Path, eval_encoder: str, log) -> dict:
     if ok:  # R-precision needs the whole set's prompts: computed here, not per row
         import torch
 
-        from .encoders import load_encoder
-        from .evaluation import r_precision
+        from ..guidance.encoders import load_encoder
+        from .rprecision import r_precision
 
         enc = load_encoder(eval_encoder)
         prompts = sorted({r["prompt"] for r in ok})
@@ -315,7 +315,7 @@ def _short(v):
 
 
 def _write_table(stem: Path, rows: list[dict]) -> None:
-    from .outputs import atomic_write_bytes
+    from ..atomic import atomic_write_bytes
 
     keys = list(rows[0]) if rows else []
     buf = io.StringIO()

@@ -19,10 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .cameras import sample_cameras
-from .config import DeformConfig
-from .jacobians import gradient_operator, unstack
-from .losses import (
+from ..render.cameras import sample_cameras
+from ..config import DeformConfig
+from ..geometry.jacobians import gradient_operator, unstack
+from ..guidance.losses import (
     clip_loss,
     close_view_pairs,
     delta_clip_loss,
@@ -30,9 +30,9 @@ from .losses import (
     sample_tokens,
     view_consistency_loss,
 )
-from .outputs import linear_to_srgb
-from .poisson import PoissonSolver
-from .render import Renderer
+from ..render.colour import linear_to_srgb
+from ..geometry.poisson import PoissonSolver
+from ..render.renderer import Renderer
 
 __all__ = ["Deformation", "StepResult", "STAGES"]
 
@@ -75,7 +75,7 @@ class Deformation:
     V : (n,3) float array, source vertices (normalised: bbox centred, longest side 2).
     F : (m,3) int array.
     config : DeformConfig.
-    encoder : a loaded ``Encoder`` (see ``mideform.encoders``).
+    encoder : a loaded ``Encoder`` (see ``mideform.guidance.encoders``).
     """
 
     def __init__(self, V, F, config: DeformConfig, encoder):

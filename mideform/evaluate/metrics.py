@@ -114,7 +114,7 @@ def chamfer_to_cube(V, F, n: int = 5000, yaw_steps: int = 18) -> float:
     """Chamfer distance between the mesh scaled to unit volume and an axis-aligned unit cube centred
     on its surface centroid, minimised over rotations about y (0..90°): how cube-like a shape is,
     whatever its size and yaw (a sphere scores about 0.12, a cube about 0)."""
-    from .shapes import cube
+    from ..geometry.shapes import cube
 
     V = np.asarray(V, dtype=np.float64)
     V = V / volume(V, F) ** (1.0 / 3.0)  # size-free: a deformation that only grows is no closer

@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 
-from .config import resolve_config
-from .optimize import STAGES, Deformation
+from ..config import resolve_config
+from ..optimize.deformation import STAGES, Deformation
 
 __all__ = ["run_bench", "time_iterations"]
 
@@ -50,8 +50,8 @@ def _print(label, times):
 
 
 def run_bench(args) -> dict:
-    from .encoders import load_encoder
-    from .shapes import icosphere
+    from ..guidance.encoders import load_encoder
+    from ..geometry.shapes import icosphere
 
     V, F = icosphere(args.subdivisions)
     over = dict(prompt="a cube", base_prompt="a sphere", views=args.views, res=args.res,

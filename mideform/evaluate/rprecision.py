@@ -11,9 +11,9 @@ import numpy as np
 import torch
 import torch.nn.functional as tF
 
-from .cameras import Camera, with_key_light
-from .outputs import linear_to_srgb
-from .render import BACKGROUND_SIZE, Renderer
+from ..render.cameras import Camera, with_key_light
+from ..render.colour import linear_to_srgb
+from ..render.renderer import BACKGROUND_SIZE, Renderer
 
 __all__ = ["EVAL_VIEWS", "eval_embeddings", "r_precision"]
 
