@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mideform.geometry.mesh import load_mesh
+from mideform.geometry import load_mesh
 from mideform.evaluate.metrics import aspect_ratio, chamfer_to_cube, self_intersections
 from mideform.run import deform
 from mideform.geometry.shapes import icosphere

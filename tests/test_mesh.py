@@ -1,4 +1,4 @@
-"""mideform.geometry.mesh: hand cases, bad input, repair, reports, normalisation, writers, shared meshes."""
+"""mideform.geometry: hand cases, bad input, repair, reports, normalisation, writers, shared meshes."""
 from __future__ import annotations
 
 import dataclasses
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from conftest import shared_mesh_paths
 
-from mideform.geometry.mesh import (
+from mideform.geometry import (
     MeshError,
     NormalizeTransform,
     correspondence_colors,

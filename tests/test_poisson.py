@@ -47,7 +47,7 @@ def test_round_trip_sphere():
 
 
 def test_round_trip_every_shared_mesh(shared_meshes):
-    from mideform.geometry.mesh import load_mesh
+    from mideform.geometry import load_mesh
 
     paths = sorted(shared_meshes.glob("*.obj"))
     assert len(paths) == 16

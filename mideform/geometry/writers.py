@@ -1,0 +1,137 @@
+"""Writing triangle meshes: ``write_obj``, ``write_ply`` and the ``correspondence_colors`` to paint.
+
+Every write is atomic (``mideform.atomic.atomic_write``) and refuses a broken mesh (NaN/Inf
+positions, face indices out of range) with a ``MeshError``. OBJ is written by libigl, with its C
+output captured for the error message; PLY is written here as binary little-endian because
+libigl's writer has no per-vertex colours.
+"""
+from __future__ import annotations
+
+import igl
+import numpy as np
+
+from ..atomic import atomic_write
+from .errors import MeshError, _as_F, _as_V
+from .obj_off import _captured_output
+
+__all__ = ["write_obj", "write_ply", "correspondence_colors"]
+
+
+def correspondence_colors(V_source) -> np.ndarray:
+    """Per-vertex colours from source positions: bounding-box coordinates (x, y, z) -> (r, g, b).
+
+    Painting a deformed mesh with its source's colours shows where each point came from, as in
+    the TextDeformer figures.
+
+    Parameters
+    ----------
+    V_source : (n,3) float array
+        Positions before deformation.
+
+    Returns
+    -------
+    (n,3) float64 numpy array in [0, 1]
+        0 at the bounding box's minimum, 1 at its maximum, 0.5 along an axis of zero extent.
+    """
+    V = _as_V(V_source, "V_source")
+    if len(V) == 0:
+        return np.zeros((0, 3))
+    if not np.isfinite(V).all():
+        raise MeshError("V_source has NaN/Inf positions: cannot colour by position")
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    extent = hi - lo
+    safe = np.where(extent > 0, extent, 1.0)
+    colors = np.where(extent > 0, (V - lo) / safe, 0.5)
+    return np.clip(colors, 0.0, 1.0)
+
+
+def _checked_for_writing(V, F) -> tuple[np.ndarray, np.ndarray]:
+    V = np.ascontiguousarray(_as_V(V))
+    if not np.isfinite(V).all():
+        raise MeshError("V has NaN/Inf positions: refusing to write a broken mesh")
+    F = np.ascontiguousarray(_as_F(F, len(V)))
+    return V, F
+
+
+def write_obj(path, V, F) -> None:
+    """Write a triangle mesh as OBJ, atomically; positions to 17 digits (exact round trip).
+
+    Parameters
+    ----------
+    path : str or Path
+    V : (n,3) float array
+    F : (m,3) int array, indices into V (written 1-based)
+    """
+    V, F = _checked_for_writing(V, F)
+
+    def write(tmp: str) -> None:
+        with _captured_output() as captured:
+            try:
+                igl.writeOBJ(tmp, V, F)
+                return
+            except RuntimeError:
+                pass
+        reason = " ".join(captured.text.split())[:120] or "no reason given"
+        raise MeshError(f"{path}: libigl could not write it ({reason}): check the disk")
+
+    atomic_write(path, write)
+
+
+def write_ply(path, V, F, colors=None) -> None:
+    """Write a triangle mesh as binary little-endian PLY with optional vertex colours, atomically.
+
+    Positions are doubles (exact round trip), faces ``list uchar int vertex_indices``, colours
+    ``uchar red, green, blue``.
+
+    Parameters
+    ----------
+    path : str or Path
+    V : (n,3) float array
+    F : (m,3) int array
+    colors : (n,3) float array in [0, 1], or (n,3) uint8 array, optional
+    """
+    V, F = _checked_for_writing(V, F)
+    n = len(V)
+    if n >= 2**31:
+        raise MeshError(f"{n} vertices do not fit PLY's int indices")
+    # libigl's writePLY has no per-vertex colours, so the PLY is written here
+    fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
+    if colors is not None:
+        colors = _colors_uint8(colors, n)
+        fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+    vertices = np.empty(n, dtype=fields)
+    for axis, name in enumerate("xyz"):
+        vertices[name] = V[:, axis]
+    if colors is not None:
+        for channel, name in enumerate(("red", "green", "blue")):
+            vertices[name] = colors[:, channel]
+    faces = np.empty(len(F), dtype=[("n", "u1"), ("i", "<i4", (3,))])
+    faces["n"] = 3
+    faces["i"] = F
+    header = ["ply", "format binary_little_endian 1.0", "comment mideform", f"element vertex {n}"]
+    header += [f"property {'double' if t == '<f8' else 'uchar'} {name}" for name, t in fields]
+    header += [f"element face {len(F)}", "property list uchar int vertex_indices", "end_header", ""]
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:
+            f.write("\n".join(header).encode("ascii"))
+            f.write(vertices.tobytes())
+            f.write(faces.tobytes())
+
+    atomic_write(path, write)
+
+
+def _colors_uint8(colors, n: int) -> np.ndarray:
+    colors = np.asarray(colors)
+    if colors.shape != (n, 3):
+        raise MeshError(
+            f"colors has shape {colors.shape}, expected ({n}, 3): one RGB row per vertex"
+        )
+    if colors.dtype == np.uint8:
+        return colors
+    if colors.dtype.kind not in "fiu":
+        raise MeshError(f"colors has dtype {colors.dtype}: give floats in [0, 1] or uint8")
+    colors = colors.astype(np.float64)
+    if not np.isfinite(colors).all() or colors.min() < 0 or colors.max() > 1:
+        raise MeshError("colors must be floats in [0, 1] (or uint8 0..255): rescale them")
+    return np.round(colors * 255).astype(np.uint8)
