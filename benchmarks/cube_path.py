@@ -11,16 +11,22 @@ scores another file of the bundled model's architecture (e.g. a training run's o
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
+# the repository root, so that training.families imports when this file is run as a script
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 from mideform.render.cameras import sample_cameras
 from mideform.evaluate.metrics import chamfer_to_cube
 from mideform.render.colour import linear_to_srgb
 from mideform.render.renderer import Renderer
-from mideform.geometry.shapes import _base, icosphere
+from mideform.geometry.shapes import icosphere
+from training.families import _base
 
 PROMPTS = ["a cube", "a sphere", "a tall sphere", "a box", "a tall box", "a cone", "a capsule", "a bumpy sphere"]
 
@@ -57,9 +63,9 @@ def main():
     p.add_argument("--res", type=int, default=128)
     a = p.parse_args()
     if a.weights:
-        import mideform.guidance.encoders.clip as clip
+        import mideform.guidance.encoders.specs as specs
 
-        clip.BUNDLED_WEIGHTS = a.weights  # bundled_encoder() reads the config beside the weights
+        specs.BUNDLED_WEIGHTS = a.weights  # bundled_encoder() reads the config beside the weights
     from mideform.guidance.encoders import load_encoder
 
     enc = load_encoder(a.encoder)

@@ -10,7 +10,7 @@ boxes *below* the sphere for "a cube", so "a cube" could not pull a sphere towar
 tried as a third stage (``--mild`` also as a single run from scratch) and not shipped: sphere →
 "a cube" got worse with each (``benchmarks/results/cube_tuning.md``).
 
-Data: shapes from ``mideform.geometry.shapes.attributed_shape`` (7 families × size × deformation/surface
+Data: shapes from ``training.families.attributed_shape`` (7 families × size × deformation/surface
 attributes), rendered by mideform's own renderer with the random cameras (``--camera framed``: as
 ``mideform deform --cameras framed`` and the demo preset), lights and backgrounds that deformation
 uses, captioned from their parameters ("a tall twisted box"). Some size + modifier combinations
@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -40,17 +41,21 @@ import torch.nn.functional as F
 from safetensors.torch import save_file
 from tqdm import tqdm
 
+# the repository root, so that training.families imports when this file is run as a script
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 from mideform.render.cameras import REFERENCE_ELEV_BETA, sample_cameras
 from mideform.guidance.encoders.clip import ClipEncoder
 from mideform.render.colour import to_uint8
 from mideform.render.renderer import Renderer
-from mideform.geometry.shapes import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
-                             attributed_shape, caption, icosphere, torus)
+from mideform.geometry.shapes import icosphere
+from training.families import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
+                               attributed_shape, caption, torus)
 
 MODEL_CONFIG = {
     "embed_dim": 128,
     "quick_gelu": False,
-    # stride-2 3×3 convolutions in place of the 16×16 patchify layer (mideform/encoders/stem.py):
+    # stride-2 3×3 convolutions in place of the 16×16 patchify layer (mideform/guidance/encoders/stem.py):
     # with the plain patchify stem this ViT stayed at chance on this data within the budget
     "conv_stem": {"channels": [24, 48, 96, 192]},
     "vision_cfg": {"image_size": 128, "patch_size": 16, "width": 192, "layers": 4, "head_width": 64, "pool_type": "avg"},
@@ -447,7 +452,7 @@ def report(out: Path, eval_sets: dict | None = None) -> dict:
 (of the last stage) and the scores: `bundled.json`.
 
 **Model.** An open_clip CLIP: ViT image tower ({meta['model_config']['vision_cfg']}) with a convolutional
-stem ({meta['model_config'].get('conv_stem')}, `mideform/encoders/stem.py`) in place of the patchify layer;
+stem ({meta['model_config'].get('conv_stem')}, `mideform/guidance/encoders/stem.py`) in place of the patchify layer;
 text transformer {meta['model_config']['text_cfg']}; embedding {meta['model_config']['embed_dim']}.
 
 **Data.** {d['shapes']} procedural shapes ({', '.join(d['families'])}; sizes {', '.join(d['sizes'])};
@@ -501,7 +506,7 @@ def main():
                    help="camera elevations Beta(1, B)·60° (5: the reference's, 10° on average; 2: 20°)")
     p.add_argument("--mild", type=float, default=0.0, metavar="M",
                    help="share of shapes with a size or modifier drawn at a mild strength, below the usual "
-                        "range (shapes.MILD; 0: off)")
+                        "range (families.MILD; 0: off)")
     p.add_argument("--init", help="weights (.safetensors) to start from instead of a random initialisation; "
                                   "the bundled.json beside them is recorded as the previous stage")
     p.add_argument("--out", default="mideform/weights")
