@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from mideform.guidance.encoders import ClipEncoder, EncoderError
-from mideform.guidance.encoders.clip import tiny_config
+from mideform.guidance.encoders.specs import tiny_config
 from mideform.guidance.encoders.stem import ConvStem
 
 

@@ -2,9 +2,12 @@
 import csv
 
 import pytest
+import torch
+import torch.nn.functional as F
 
-from mideform.geometry.mesh import write_obj
+from mideform.geometry import write_obj
 from mideform.geometry.shapes import icosphere
+from mideform.evaluate.rprecision import r_precision
 from mideform.evaluate.sweep import ManifestError, read_manifest, sweep
 
 
@@ -60,8 +63,12 @@ def test_sweep_tables_resume_and_failures(folder):
     assert status[0] == status[1] == status[2] == "ok"
     assert status[3].startswith("failed:") and "empty" in status[3]
     assert {v["variant"] for v in out["variants"]} == {"default", "no-vc", "vertices"}
+    # each variant here has one row, so its means (R-precision included) are that row's values
+    ok_rows = {r["variant"]: r for r in out["rows"] if r["status"] == "ok"}
     for v in out["variants"]:
-        assert 0.0 <= v["r_precision_top1"] <= 1.0 and v["self_intersection_faces_%"] >= 0
+        assert v["rows"] == 1
+        for column in ("self_intersection_faces_%", "chamfer_to_source", "r_precision_top1"):
+            assert isinstance(v[column], float) and v[column] == ok_rows[v["variant"]][column], (v["variant"], column)
     for name in ("table.csv", "table.md", "variants.csv", "variants.md", "plots/variants.png"):
         assert (folder / "out" / name).is_file(), name
     assert len(list((folder / "out" / "plots").glob("losses_*.png"))) == 3
@@ -69,6 +76,33 @@ def test_sweep_tables_resume_and_failures(folder):
     log.clear()
     sweep(path, folder / "out", eval_encoder="tiny", log=log.append)
     assert sum("skipped (done before)" in m for m in log) == 3
+
+
+class _FixedText:
+    """An encoder stand-in whose text embeddings are given (not normalised: r_precision normalises them)."""
+
+    TEXT = {"a cube": [2.0, 0.0, 0.0], "a cone": [0.0, 3.0, 0.0], "a sphere": [1.0, 2.0, 2.0]}
+
+    def encode_text(self, prompts):
+        return torch.tensor([self.TEXT[p] for p in prompts])
+
+
+def test_r_precision_of_known_embeddings():
+    prompts = ["a cube", "a cone", "a sphere"]
+    unit = {p: F.normalize(torch.tensor(v), dim=0) for p, v in _FixedText.TEXT.items()}
+    embeddings = [
+        torch.stack([unit["a cube"], unit["a cube"]]),  # both views are its own prompt's text: 1
+        torch.stack([unit["a sphere"], unit["a sphere"]]),  # made for 'a cone', both views another prompt's: 0
+        torch.stack([unit["a sphere"], unit["a cube"]]),  # one view its own, one another's: 0.5
+    ]
+    rp = r_precision(embeddings, ["a cube", "a cone", "a sphere"], prompts, _FixedText())
+    assert rp["per_result_top1"] == [1.0, 0.0, 0.5]
+    assert rp["top1"] == 0.5  # 3 of the 6 (result, view) pairs
+    assert rp["top5"] == 1.0  # with 3 prompts, every prompt is among the top 5
+    # 'a cone' seen as 'a sphere' ranks 2nd (cosines 2/3 < 1); 'a cube' seen as 'a cone' 3rd (0 < 2/3 < 1)
+    rp = r_precision([unit["a sphere"][None], unit["a cone"][None]], ["a cone", "a cube"], prompts, _FixedText(),
+                     k=(1, 2, 3))
+    assert (rp["top1"], rp["top2"], rp["top3"]) == (0.0, 0.5, 1.0)
 
 
 def test_dask_local_cluster_and_unreachable_scheduler(folder):

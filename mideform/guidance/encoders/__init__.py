@@ -1,4 +1,5 @@
-"""Frozen image/text encoders behind one interface: ``Encoder`` (base), open_clip's CLIP ViTs (clip).
+"""Frozen image/text encoders behind one interface: ``Encoder`` (base), open_clip's CLIP ViTs (clip),
+built from a spec (specs), with CLIP weights found in the local caches (weights).
 
     enc = load_encoder("ViT-B-32")            # or "tiny", "random:ViT-B-32", "ViT-B-32:/path.safetensors"
     text = enc.encode_text(["a cactus"])      # (k, d), precompute once
@@ -10,17 +11,16 @@ from typing import TYPE_CHECKING
 from .base import Encoder, EncoderError
 
 if TYPE_CHECKING:
-    from .clip import (
-        ALLOW_DOWNLOAD_ENV,
+    from .clip import ClipEncoder, interpolate_pos_embed
+    from .specs import (
         DEFAULT_SPEC,
-        ClipEncoder,
-        interpolate_pos_embed,
         load_encoder,
         tiny_config,
         tiny_encoder,
         bundled_encoder,
         auto_encoder,
     )
+    from .weights import ALLOW_DOWNLOAD_ENV
 
 __all__ = [
     "Encoder",
@@ -36,14 +36,25 @@ __all__ = [
     "auto_encoder",
 ]
 
-_FROM_CLIP = frozenset(__all__) - {"Encoder", "EncoderError"}
+# Which submodule owns each lazily imported name.
+_LAZY = {
+    "ClipEncoder": "clip",
+    "interpolate_pos_embed": "clip",
+    "load_encoder": "specs",
+    "tiny_encoder": "specs",
+    "tiny_config": "specs",
+    "DEFAULT_SPEC": "specs",
+    "bundled_encoder": "specs",
+    "auto_encoder": "specs",
+    "ALLOW_DOWNLOAD_ENV": "weights",
+}
 
 
 def __getattr__(name: str):
     # open_clip takes seconds to import: code that only needs the Encoder interface (losses) should
-    # not pay for it, so the clip module is imported on first use of one of its names (PEP 562).
-    if name in _FROM_CLIP:
-        from . import clip
+    # not pay for it, so the submodule owning a name is imported on first use of it (PEP 562).
+    if name in _LAZY:
+        import importlib
 
-        return getattr(clip, name)
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

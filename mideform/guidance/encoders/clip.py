@@ -1,19 +1,7 @@
 """open_clip's CLIP ViTs as an ``Encoder``, with dense (reduced-stride) patch tokens.
 
-``load_encoder(spec)`` turns a command-line spec into a frozen encoder:
-
-    ViT-B-32                      ViT-B-32 with its 'openai' weights (the default)
-    ARCH:TAG                      an open_clip pretrained tag, e.g. ViT-B-16:laion2b_s34b_b79k
-    ARCH:/path/file.safetensors   a local checkpoint (.safetensors preferred; .pt/.pth/.bin loaded weights-only)
-    random:ARCH                   random weights (seeded), for timing
-    tiny | tiny:/path.safetensors a tiny random ViT built by the same open_clip code (tests, CI)
-    bundled                       mideform's own small text–image ViT, shipped in the package
-                                  (trained on renders of procedural shapes; see training/)
-    auto                          ViT-B-32:openai if its weights are on this machine, else bundled
-
-Weights for a tag are taken from the local cache only (the Hugging Face hub cache, or open_clip's
-``~/.cache/clip`` for url-only tags). A missing file is an ``EncoderError`` naming it and where it was
-looked for, unless ``MIDEFORM_ALLOW_DOWNLOAD=1`` is set, in which case open_clip downloads it.
+``ClipEncoder(arch, pretrained)`` builds and freezes the open_clip model (its weights found by
+``weights``); ``specs.load_encoder`` turns a command-line spec into one.
 
 ``patch_tokens`` replays ``VisionTransformer.forward`` (open_clip 4.3) up to a chosen block, with the
 patch-embedding convolution applied at a smaller stride and the positional embedding's patch grid
@@ -29,35 +17,17 @@ import os
 import open_clip
 import torch
 import torch.nn.functional as F
-from open_clip.constants import HF_SAFE_WEIGHTS_NAME, HF_WEIGHTS_NAME
 from open_clip.transformer import VisionTransformer
 
 from .base import Encoder, EncoderError
 from .stem import ConvStem
+from .weights import _first_line, _pretrained_weights
 
-__all__ = [
-    "ClipEncoder",
-    "load_encoder",
-    "tiny_encoder",
-    "tiny_config",
-    "interpolate_pos_embed",
-    "DEFAULT_SPEC",
-    "ALLOW_DOWNLOAD_ENV",
-    "bundled_encoder",
-    "auto_encoder",
-    "BUNDLED_WEIGHTS",
-]
+__all__ = ["ClipEncoder", "interpolate_pos_embed"]
 
 DEFAULT_ARCH = "ViT-B-32"
 DEFAULT_PRETRAINED = "openai"
-DEFAULT_SPEC = f"{DEFAULT_ARCH}:{DEFAULT_PRETRAINED}"
-TINY = "tiny"
-BUNDLED = "bundled"
-BUNDLED_WEIGHTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "weights", "bundled.safetensors")
-BUNDLED_WEIGHTS = os.path.normpath(BUNDLED_WEIGHTS)
-ALLOW_DOWNLOAD_ENV = "MIDEFORM_ALLOW_DOWNLOAD"
 
-_TINY_OPTIONS = frozenset({"layers", "patch_size", "image_size", "width", "heads", "embed_dim", "seed"})
 _CHECKPOINT_SUFFIXES = (".safetensors", ".pt", ".pth", ".bin")
 _SPEC_EXAMPLES = (
     "ViT-B-32, ViT-B-32:openai, ViT-B-16:laion2b_s34b_b79k, ViT-L-14, "
@@ -276,126 +246,7 @@ def interpolate_pos_embed(
     return torch.cat([pos_embed[:1], patches.permute(0, 2, 3, 1).reshape(h * w, channels)])
 
 
-def tiny_config(
-    *,
-    layers: int = 2,
-    patch_size: int = 16,
-    image_size: int = 64,
-    width: int = 64,
-    heads: int = 2,
-    embed_dim: int = 32,
-) -> dict:
-    """open_clip model config of a tiny CLIP: ViT image tower, 1-block text tower, standard tokenizer (77)."""
-    for key, value in dict(layers=layers, patch_size=patch_size, image_size=image_size, width=width,
-                           heads=heads, embed_dim=embed_dim).items():
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise EncoderError(f"tiny encoder option {key} must be a positive int, got {value!r}")
-    if patch_size > image_size:
-        raise EncoderError(f"tiny encoder patch_size {patch_size} is larger than image_size {image_size}")
-    if width % heads:
-        raise EncoderError(f"tiny encoder width {width} is not divisible by heads {heads}")
-    return {
-        "embed_dim": embed_dim,
-        "quick_gelu": False,
-        "vision_cfg": {
-            "image_size": image_size,
-            "patch_size": patch_size,
-            "width": width,
-            "layers": layers,
-            "head_width": width // heads,
-        },
-        "text_cfg": {"context_length": 77, "vocab_size": 49408, "width": width, "heads": heads, "layers": 1},
-    }
-
-
-def tiny_encoder(
-    *,
-    layers: int = 2,
-    patch_size: int = 16,
-    image_size: int = 64,
-    width: int = 64,
-    heads: int = 2,
-    embed_dim: int = 32,
-    seed: int = 0,
-    checkpoint: str | None = None,
-    device: torch.device | str | None = None,
-) -> ClipEncoder:
-    """A tiny CLIP ViT (see ``tiny_config``) through open_clip's own model code, seeded by ``seed``.
-
-    checkpoint : optional .safetensors/.pt/.pth/.bin state dict of the same tiny configuration.
-    """
-    config = tiny_config(layers=layers, patch_size=patch_size, image_size=image_size, width=width,
-                         heads=heads, embed_dim=embed_dim)
-    return ClipEncoder(TINY, checkpoint, device, config=config, seed=seed)
-
-
-def bundled_encoder(device: torch.device | str | None = None) -> ClipEncoder:
-    """mideform's bundled text–image ViT (weights and model config in ``mideform/weights``)."""
-    import json
-
-    meta_path = BUNDLED_WEIGHTS.replace(".safetensors", ".json")
-    if not (os.path.isfile(BUNDLED_WEIGHTS) and os.path.isfile(meta_path)):
-        raise EncoderError(
-            f"the bundled encoder's files are missing ({BUNDLED_WEIGHTS}); reinstall mideform or train them "
-            "with python training/train_bundled.py"
-        )
-    with open(meta_path) as f:
-        config = json.load(f)["model_config"]
-    return ClipEncoder(BUNDLED, BUNDLED_WEIGHTS, device, config=config)
-
-
-def auto_encoder(device: torch.device | str | None = None) -> tuple[ClipEncoder, str | None]:
-    """(encoder, note): CLIP ViT-B/32 (openai) when its weights are on this machine, else the bundled
-    model with a one-line note saying so and how to use CLIP instead."""
-    try:
-        return ClipEncoder(DEFAULT_ARCH, DEFAULT_PRETRAINED, device), None
-    except EncoderError as exc:
-        if "not on this machine" not in str(exc) or not os.path.isfile(BUNDLED_WEIGHTS):
-            raise  # no CLIP and no bundled model: the CLIP message says how to provide weights
-    note = (f"CLIP {DEFAULT_SPEC} weights are not on this machine: using the bundled encoder (trained on simple "
-            f"shapes). For CLIP, pass --encoder {DEFAULT_ARCH}:/path/open_clip_model.safetensors or set "
-            f"{ALLOW_DOWNLOAD_ENV}=1 to download it once")
-    return bundled_encoder(device), note
-
-
-def load_encoder(spec: str = DEFAULT_SPEC, device: torch.device | str | None = None, **tiny_options) -> ClipEncoder:
-    """The frozen encoder a spec names (grammar in the module docstring).
-
-    tiny_options (layers, patch_size, image_size, width, heads, embed_dim, seed) apply to 'tiny' only.
-    Raises EncoderError, one line, for an unknown architecture or tag, missing weights or a bad file.
-    """
-    if not isinstance(spec, str) or not spec.strip():
-        raise EncoderError(f"empty encoder spec; valid examples: {_SPEC_EXAMPLES}")
-    spec = spec.strip()
-    if spec in (BUNDLED, "auto") and not tiny_options:
-        return bundled_encoder(device) if spec == BUNDLED else auto_encoder(device)[0]
-    unknown = set(tiny_options) - _TINY_OPTIONS
-    if unknown:
-        raise EncoderError(f"unknown tiny encoder options {sorted(unknown)}; valid: {sorted(_TINY_OPTIONS)}")
-    head, sep, tail = spec.partition(":")
-    if head == "random":
-        if not tail:
-            raise EncoderError("'random:' needs an architecture, e.g. random:ViT-B-32")
-        head, sep, tail = tail, "", ""
-        if head == TINY:
-            return tiny_encoder(device=device, **tiny_options)
-        arch, pretrained = head, None
-    elif head == TINY:
-        if sep and not tail:
-            raise EncoderError("'tiny:' needs a checkpoint path, e.g. tiny:/path/file.safetensors")
-        return tiny_encoder(checkpoint=tail or None, device=device, **tiny_options)
-    else:
-        arch = head
-        _check_arch(arch)
-        if sep and not tail:
-            raise EncoderError(f"'{arch}:' needs a pretrained tag or checkpoint path after the colon")
-        pretrained = tail if sep else _default_tag(arch)
-    if tiny_options:
-        raise EncoderError(f"options {sorted(tiny_options)} apply only to the 'tiny' encoder, not {spec!r}")
-    return ClipEncoder(arch, pretrained, device)
-
-
-# --- model creation and weights lookup ------------------------------------------------------------
+# --- model creation -------------------------------------------------------------------------------
 
 
 def _check_arch(arch: str) -> None:
@@ -419,16 +270,6 @@ def _check_vit_config(arch: str, config: dict) -> None:
             f"{arch} has no open_clip ViT image tower (ResNet, timm or other tower); mideform needs one, "
             f"e.g. {_SPEC_EXAMPLES}"
         )
-
-
-def _default_tag(arch: str) -> str:
-    tags = open_clip.list_pretrained_tags_by_model(arch)
-    if DEFAULT_PRETRAINED in tags:
-        return DEFAULT_PRETRAINED
-    raise EncoderError(
-        f"{arch} has no '{DEFAULT_PRETRAINED}' weights: name them as {arch}:TAG with TAG one of "
-        f"{_short_list(tags)}, or {arch}:/path/file.safetensors, or random:{arch}"
-    )
 
 
 def _create_with_stem(base: str, create_kwargs: dict, stem: dict, checkpoint: str | None, arch: str):
@@ -514,95 +355,6 @@ def _checkpoint_file(arch: str, value: str, *, tiny: bool) -> str:
     return value
 
 
-def _pretrained_weights(arch: str, tag: str, tag_cfg: dict) -> str:
-    """Local path of a tag's weights: from the caches, or downloaded if MIDEFORM_ALLOW_DOWNLOAD=1."""
-    path = _cached_weights(tag_cfg)
-    if path is not None:
-        return path
-    if os.environ.get(ALLOW_DOWNLOAD_ENV) == "1":
-        try:
-            path = open_clip.download_pretrained(tag_cfg)
-        except Exception as exc:
-            raise EncoderError(f"downloading the weights for {arch}:{tag} failed: {_first_line(exc)}") from exc
-        if path:
-            return path
-    raise EncoderError(_missing_weights_message(arch, tag, tag_cfg))
-
-
-def _hf_candidates(tag_cfg: dict) -> tuple[str, list[str]] | None:
-    """(repo id, file names) a tag's weights have on the Hugging Face hub, or None."""
-    hub = tag_cfg.get("hf_hub", "")
-    if not hub:
-        return None
-    repo_id, filename = os.path.split(hub)  # 'org/repo/' -> ('org/repo', ''): open_clip's default file
-    filename = filename or HF_WEIGHTS_NAME
-    # The order open_clip.pretrained.download_pretrained_from_hf tries: safetensors first.
-    if filename == HF_WEIGHTS_NAME:
-        names = [HF_SAFE_WEIGHTS_NAME, filename]
-    elif filename.endswith((".bin", ".pth")):
-        names = [filename[:-4] + ".safetensors", filename]
-    else:
-        names = [filename]
-    return repo_id, names
-
-
-def _url_cache_path(tag_cfg: dict) -> str | None:
-    """Where open_clip.pretrained.download_pretrained_from_url keeps a url tag's file (default cache_dir)."""
-    url = tag_cfg.get("url", "")
-    return os.path.join(os.path.expanduser("~/.cache/clip"), os.path.basename(url)) if url else None
-
-
-def _hf_cache_dir() -> str:
-    try:
-        from huggingface_hub import constants
-    except ImportError:
-        return "(huggingface_hub not installed)"
-    return constants.HF_HUB_CACHE
-
-
-def _cached_weights(tag_cfg: dict) -> str | None:
-    """A tag's weights file if it is already on this machine; never touches the network."""
-    if tag_cfg.get("file") and os.path.isfile(tag_cfg["file"]):
-        return tag_cfg["file"]
-    hf = _hf_candidates(tag_cfg)
-    if hf is not None:
-        try:
-            from huggingface_hub import try_to_load_from_cache
-        except ImportError:
-            try_to_load_from_cache = None
-        if try_to_load_from_cache is not None:
-            repo_id, names = hf
-            for name in names:
-                hit = try_to_load_from_cache(repo_id, name)
-                if isinstance(hit, str) and os.path.isfile(hit):
-                    return hit
-    url_path = _url_cache_path(tag_cfg)
-    if url_path is not None and os.path.isfile(url_path):
-        # open_clip would also check the sha256 embedded in the url; not repeated here.
-        return url_path
-    return None
-
-
-def _missing_weights_message(arch: str, tag: str, tag_cfg: dict) -> str:
-    places = []
-    hf = _hf_candidates(tag_cfg)
-    if hf is not None:
-        repo_id, names = hf
-        places.append(
-            f"{repo_id}/{' or '.join(names)} in the Hugging Face hub cache {_hf_cache_dir()} "
-            "(set by HF_HOME or HF_HUB_CACHE)"
-        )
-    url_path = _url_cache_path(tag_cfg)
-    if url_path is not None:
-        places.append(f"{url_path} (open_clip's cache)")
-    looked = " and ".join(places) or "no known location"
-    return (
-        f"weights for {arch}:{tag} are not on this machine (looked for {looked}); "
-        f"set {ALLOW_DOWNLOAD_ENV}=1 to let open_clip download them once, or pass a local file: "
-        f"--encoder {arch}:/path/file.safetensors"
-    )
-
-
 @contextlib.contextmanager
 def _quiet_logger(name: str):
     logger = logging.getLogger(name)
@@ -620,7 +372,3 @@ def _short_list(items: list[str], limit: int = 10) -> str:
     shown = ", ".join(items[:limit])
     return shown if len(items) <= limit else f"{shown}, ... ({len(items)} in all)"
 
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip() or type(exc).__name__
-    return text.splitlines()[0][:300]
