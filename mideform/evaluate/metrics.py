@@ -9,7 +9,7 @@ import igl
 import igl.predicates
 import numpy as np
 
-__all__ = ["self_intersections", "face_orientation", "distortion", "chamfer", "sample_surface",
+__all__ = ["metrics_report", "self_intersections", "face_orientation", "distortion", "chamfer", "sample_surface",
            "volume", "aspect_ratio", "chamfer_to_cube", "mesh_metrics"]
 
 
@@ -134,4 +134,22 @@ def mesh_metrics(V, F, V_source=None) -> dict:
     if V_source is not None:
         out["distortion"] = distortion(V_source, V, F)
         out["chamfer_to_source"] = chamfer(V_source, F, V, F)
+    return out
+
+
+def metrics_report(mesh, source=None) -> dict:
+    """The ``mideform metrics`` report: mesh_metrics of a file, with a source of the same connectivity."""
+    from ..geometry import MeshError, load_mesh
+
+    m = load_mesh(mesh)
+    V_src = None
+    if source is not None:
+        s = load_mesh(source)
+        if s.n_file_verts != m.n_file_verts or not np.array_equal(s.F_file, m.F_file):
+            raise MeshError(f"{source}: not the same connectivity as {mesh} ({s.n_file_verts} vs {m.n_file_verts} "
+                            "vertices or other faces); --source must be the mesh that was deformed")
+        V_src = s.V_file
+    out = {"path": str(mesh), **mesh_metrics(m.V_file, m.F_file, V_src)}
+    if source is not None:
+        out["source"] = str(source)
     return out

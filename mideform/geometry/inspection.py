@@ -1,0 +1,34 @@
+"""``mideform inspect``: a mesh file's defects and whether the Poisson system reproduces it."""
+from __future__ import annotations
+
+import numpy as np
+
+from .mesh import load_mesh
+from .normalization import normalize
+from .poisson import PoissonSolver
+
+__all__ = ["inspect_mesh"]
+
+
+def inspect_mesh(path) -> dict:
+    """The ``mideform inspect`` report of a mesh file (a dict, printed as JSON)."""
+    m = load_mesh(path)
+    V, _ = normalize(m.V)
+    solver = PoissonSolver(V, m.F)
+    X = solver.forward_numpy(solver.J0)
+    r = m.report
+    return {
+        "path": str(path),
+        "vertices": m.n_file_verts,
+        "faces": int(len(m.F_file)),
+        "components": r["components"],
+        "unreferenced_vertices": r["unreferenced_vertices"],
+        "duplicate_vertices": r["duplicate_vertices"],
+        "degenerate_faces": r["degenerate_faces"],
+        "non_manifold_edges": r["non_manifold_edges"],
+        "boundary_edges": r["boundary_edges"],
+        "triangulated_polygons": r.get("triangulated_polygons", 0),
+        "bbox_min": r["bbox_min"],
+        "bbox_max": r["bbox_max"],
+        "poisson_round_trip_error": float(np.linalg.norm(X - V) / np.linalg.norm(V - V.mean(0))),
+    }
