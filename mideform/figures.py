@@ -13,12 +13,14 @@ import numpy as np
 import torch
 from PIL import Image
 
-from .render.cameras import Camera, framing_distance, with_key_light
-from .geometry.mesh import correspondence_colors
 from .atomic import atomic_write_bytes
-from .outputs import save_png
+from .geometry import correspondence_colors
+from .guidance.losses import LOSS_NAMES
+from .render.cameras import Camera, framing_distance, with_key_light
 from .render.colour import to_uint8
-from .render.renderer import SCENES_DIR, Renderer
+from .render.previews import save_png
+from .render.renderer import Renderer
+from .render.scenes import SCENES_DIR
 
 __all__ = ["color_renderer", "turntable_gif", "side_by_side", "snapshot_strip", "loss_curves", "write_figures"]
 
@@ -69,7 +71,7 @@ def loss_curves(log_rows: list[dict], path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    for key in ("clip", "delta_clip", "identity", "view_consistency", "total"):
+    for key in (*LOSS_NAMES, "total"):
         pts = [(row["iter"], row[key]) for row in log_rows if isinstance(row.get(key), (int, float))]
         if pts:
             ax.plot(*zip(*pts), label=key, lw=1.2)

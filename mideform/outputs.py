@@ -1,4 +1,4 @@
-"""What a run writes: meshes in the input's frame and vertex order, colour PLYs, PNG previews, JSON.
+"""What a run writes: meshes in the input's frame and vertex order, colour PLYs, JSON.
 
 All writes go through ``mideform.atomic``, so a killed run never leaves a broken file.
 """
@@ -8,18 +8,11 @@ import json
 from pathlib import Path
 
 import numpy as np
-import torch
-from PIL import Image
 
 from .atomic import atomic_write_bytes
-from .render.cameras import fixed_cameras
-from .render.colour import to_uint8
-from .geometry.mesh import correspondence_colors, write_obj, write_ply
-from .render.renderer import BACKGROUND_SIZE
+from .geometry import correspondence_colors, write_obj, write_ply
 
-__all__ = ["write_json", "save_png", "preview_images", "write_mesh_outputs"]
-
-PREVIEW_BACKGROUND = 0.8  # light grey, uniform: previews are for looking, not for the encoder
+__all__ = ["write_json", "write_mesh_outputs"]
 
 
 def write_json(path, obj) -> None:
@@ -36,29 +29,6 @@ def _jsonable(x):
     if isinstance(x, Path):
         return str(x)
     raise TypeError(f"not JSON serialisable: {type(x).__name__}")
-
-
-def save_png(path, img: np.ndarray) -> None:
-    """Save an (H,W,3) uint8 image as PNG, atomically."""
-    import io
-
-    buf = io.BytesIO()
-    Image.fromarray(np.asarray(img, dtype=np.uint8)).save(buf, format="PNG")
-    atomic_write_bytes(path, buf.getvalue())
-
-
-def preview_images(renderer, V, names=("front", "side", "back", "top"), seed: int = 0, cameras=None) -> dict:
-    """Renders of V (n,3, unit frame) on a uniform background: {name: (res,res,3) uint8}.
-
-    cameras : optional {name: Camera}; by default the fixed views ``names`` framing V.
-    """
-    V = torch.as_tensor(np.asarray(V), dtype=torch.float32)
-    if cameras is None:
-        extent = float((V.max(0).values - V.min(0).values).max()) / 2.0
-        cameras = dict(zip(names, fixed_cameras(names, extent=max(extent, 1e-3))))
-    bg = np.full(BACKGROUND_SIZE + (3,), PREVIEW_BACKGROUND, np.float32)
-    with torch.no_grad():
-        return {name: to_uint8(renderer.render(V, cam, bg, seed=seed)) for name, cam in cameras.items()}
 
 
 def write_mesh_outputs(out_dir, loaded, transform, V_unit_source, V_unit_result) -> dict:

@@ -10,26 +10,29 @@ import io
 import json
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
-from xml.etree import ElementTree
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
 from . import __version__
+from .atomic import atomic_write_bytes
 from .config import DeformConfig, resolve_config
 from .figures import write_figures
-from .geometry.mesh import LoadedMesh, MeshError, load_mesh, normalize, write_obj
+from .geometry import LoadedMesh, NormalizeTransform, load_mesh, mesh_from_arrays, normalize, write_obj
+from .guidance.losses import LOSS_NAMES
 from .optimize.deformation import STAGES, Deformation
-from .atomic import atomic_write_bytes
-from .outputs import preview_images, save_png, write_json, write_mesh_outputs
-from .render.renderer import parse_scene_xml
+from .outputs import write_json, write_mesh_outputs
+from .render.previews import preview_images, save_png
+from .render.scenes import scene_mesh_file
 
 __all__ = ["deform", "RunError", "Interrupted", "load_input"]
 
 CHECKPOINT = "checkpoint.pt"
 RUN_FILE = "config.json"
+FIGURE_SNAPSHOTS = 6  # the last N snapshots go into the figures
 
 
 class RunError(ValueError):
@@ -44,9 +47,8 @@ class Interrupted(KeyboardInterrupt):
         self.iteration, self.out = iteration, out
 
 
-# --- input -----------------------------------------------------------------------------------------
 def load_input(path):
-    """A mesh file, or a scene XML whose ``mesh`` shape names one. Returns (LoadedMesh, scene or None).
+    """A mesh file, or a scene XML whose ``mesh`` shape names one. Returns (LoadedMesh, scene XML bytes or None).
 
     For a scene, the mesh file is read with mideform's loader and the scene is used with its
     ``filename`` replaced by ``$mesh`` (written next to the outputs by ``deform``).
@@ -54,30 +56,27 @@ def load_input(path):
     path = Path(path)
     if path.suffix.lower() != ".xml":
         return load_mesh(path), None
-    root = parse_scene_xml(path)
-    shape = next((s for s in root.iter("shape") if s.get("id") == "mesh"), None)
-    name = None if shape is None else next((e for e in shape if e.get("name") == "filename"), None)
-    if name is None or name.get("value", "").startswith("$"):
-        raise MeshError(f'{path}: needs <shape id="mesh"> with <string name="filename" value="your_mesh.obj"/>')
-    mesh_path = (path.parent / name.get("value")).resolve()
-    name.set("value", "$mesh")
-    if shape.get("type") not in ("ply",):
-        shape.set("type", "ply")  # mideform hands Mitsuba the mesh as PLY, whatever the file was
-    buf = io.BytesIO()
-    ElementTree.ElementTree(root).write(buf, encoding="utf-8", xml_declaration=True)
-    return load_mesh(mesh_path), buf.getvalue()
+    mesh_path, scene_xml = scene_mesh_file(path)
+    return load_mesh(mesh_path), scene_xml
 
 
-def from_arrays(V, F, name="mesh") -> LoadedMesh:
-    """A LoadedMesh for arrays given in code (nothing dropped, file order = given order)."""
-    from .geometry.mesh import mesh_report
+@dataclass
+class _Run:
+    """What the loop and the outputs share: the folder, the mesh and its frame, the state, the log.
 
-    V = np.asarray(V, dtype=np.float64)
-    F = np.asarray(F, dtype=np.int64)
-    if not np.isfinite(V).all():
-        raise MeshError(f"{name}: vertex positions contain NaN or Inf")
-    report = dict(mesh_report(V, F), unreferenced_vertices=0, triangulated_polygons=0)
-    return LoadedMesh(Path(name), V, F, V.copy(), F.copy(), np.arange(len(V)), len(V), report)
+    snapshots : [(iterations done, (n,3) vertices in the unit frame)], kept in memory for the figures.
+    """
+
+    out: Path
+    cfg: DeformConfig
+    loaded: LoadedMesh
+    transform: NormalizeTransform
+    deformation: Deformation
+    encoder: object
+    rows: list = field(default_factory=list)
+    snapshots: list = field(default_factory=list)
+    done: int = 0
+    wall: float = 0.0
 
 
 # --- output folder -----------------------------------------------------------------------------------
@@ -141,13 +140,13 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
 
     mesh : path of an OBJ/PLY/OFF file or scene XML, or a (V, F) pair of arrays.
     prompt / base_prompt : target text and a text describing the source (enables the Δclip loss).
-    preset : "cpu" (default), "paper", "tiny"; config_file : JSON/TOML of settings;
+    preset : "cpu" (default), "paper", "demo", "tiny"; config_file : JSON/TOML of settings;
     settings : any ``DeformConfig`` field (iters, views, res, alpha, beta, param, vc, seed, …).
     encoder : an encoder spec (as ``--encoder``) or an already loaded Encoder object.
     Mirrors ``mideform deform``; raises MeshError / ConfigError / EncoderError / RunError for bad
     input, ``Interrupted`` after Ctrl-C (outputs and checkpoint written).
     """
-    from .guidance.encoders import EncoderError, load_encoder
+    from .guidance.encoders import EncoderError, auto_encoder, load_encoder
 
     if isinstance(encoder, str):  # a spec, like --encoder; else an Encoder object (or None)
         settings["encoder"], encoder = encoder, None
@@ -157,15 +156,13 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
     out = Path(out)
     scene_xml = None
     if isinstance(mesh, (tuple, list)):
-        loaded, label = from_arrays(*mesh), "<arrays>"
+        loaded, label = mesh_from_arrays(*mesh), "<arrays>"
     else:
         loaded, scene_xml = load_input(mesh)
         label = str(Path(mesh).resolve())
     identity = _identity(cfg, label)
     do_resume = _prepare_out(out, identity, resume)
     if encoder is None and cfg.encoder == "auto":
-        from .guidance.encoders import auto_encoder
-
         encoder, note = auto_encoder()
         if note:
             print(f"mideform: {note}", file=sys.stderr)
@@ -180,48 +177,60 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         atomic_write_bytes(out / "scene.xml", scene_xml)
         cfg = type(cfg)(**dict(cfg.to_dict(), scene=str(out / "scene.xml")))
     V_unit, transform = normalize(loaded.V)
-    deformation = Deformation(V_unit, loaded.F, cfg, encoder)
-    start, wall_before = 0, 0.0
+    run = _Run(out, cfg, loaded, transform, Deformation(V_unit, loaded.F, cfg, encoder), encoder)
     if do_resume:
         ckpt = torch.load(out / CHECKPOINT, weights_only=True)
-        deformation.load_state_dict(ckpt["state"])
-        start, wall_before = int(ckpt["iterations_done"]), float(ckpt["wall_s"])
+        run.deformation.load_state_dict(ckpt["state"])
+        run.done, run.wall = int(ckpt["iterations_done"]), float(ckpt["wall_s"])
+        run.snapshots = _read_snapshots(run)
     write_json(out / RUN_FILE, identity)
     log_path = out / "log.jsonl"
-    rows = _read_log(log_path, start)
-    _write_log(log_path, rows)
-    t_begin = time.perf_counter()
-    done = start
-    bar = tqdm(range(start, cfg.iters), initial=start, total=cfg.iters, disable=not progress,
+    run.rows = _read_log(log_path, run.done)
+    _write_log(log_path, run.rows)
+    try:
+        _loop(run, log_path, progress)
+    except KeyboardInterrupt:
+        _save_checkpoint(run)
+        _finish(run, images, interrupted=True)
+        raise Interrupted(run.done, out) from None
+    _save_checkpoint(run)
+    return _finish(run, images)
+
+
+def _loop(run: _Run, log_path: Path, progress: bool) -> None:
+    """Iterations ``run.done`` … ``iters − 1``: one step, one log line, snapshots and checkpoints."""
+    cfg, t_begin, wall_before = run.cfg, time.perf_counter(), run.wall
+    bar = tqdm(range(run.done, cfg.iters), initial=run.done, total=cfg.iters, disable=not progress,
                desc="deform", unit="it", dynamic_ncols=True)
     try:
         with open(log_path, "a") as log:
             for t in bar:
-                step = deformation.step(t)
+                step = run.deformation.step(t)
                 row = {"iter": t, **step.losses, "lr": step.lr, "rolled_back": step.rolled_back,
                        "times": {k: round(v, 5) for k, v in step.times.items()}}
                 log.write(json.dumps(row) + "\n")
                 log.flush()
-                rows.append(row)
-                done = t + 1
+                run.rows.append(row)
+                run.done = t + 1
+                run.wall = wall_before + time.perf_counter() - t_begin
                 if step.rolled_back:
                     tqdm.write(f"iteration {t}: non-finite {step.losses['rejected']}; step undone, lr -> {step.lr:g}")
-                bar.set_postfix({k: f"{v:.3f}" for k, v in step.losses.items() if k in ("clip", "delta_clip", "identity", "view_consistency")}
+                bar.set_postfix({k: f"{step.losses[k]:.3f}" for k in LOSS_NAMES if k in step.losses}
                                 | {"s/it": f"{sum(step.times.values()):.2f}"})
-                if done % cfg.snapshot_every == 0 or done == cfg.iters:
-                    _snapshot(out, deformation, loaded, transform, done)
-                if done % cfg.checkpoint_every == 0:
-                    _save_checkpoint(out, deformation, done, wall_before + time.perf_counter() - t_begin)
-    except KeyboardInterrupt:
+                if run.done % cfg.snapshot_every == 0 or run.done == cfg.iters:
+                    _snapshot(run)
+                if run.done % cfg.checkpoint_every == 0:
+                    _save_checkpoint(run)
+    finally:
         bar.close()
-        wall = wall_before + time.perf_counter() - t_begin
-        _save_checkpoint(out, deformation, done, wall)
-        _finish(out, deformation, loaded, transform, cfg, encoder, rows, done, wall, images, interrupted=True)
-        raise Interrupted(done, out) from None
-    bar.close()
-    wall = wall_before + time.perf_counter() - t_begin
-    _save_checkpoint(out, deformation, done, wall)
-    return _finish(out, deformation, loaded, transform, cfg, encoder, rows, done, wall, images)
+        run.wall = wall_before + time.perf_counter() - t_begin
+
+
+def _save_checkpoint(run: _Run) -> None:
+    buf = io.BytesIO()
+    torch.save({"format": 1, "iterations_done": run.done, "wall_s": run.wall,
+                "state": run.deformation.state_dict()}, buf)
+    atomic_write_bytes(run.out / CHECKPOINT, buf.getvalue())
 
 
 def _current_vertices(deformation: Deformation) -> np.ndarray:
@@ -232,39 +241,56 @@ def _current_vertices(deformation: Deformation) -> np.ndarray:
     return V
 
 
-def _snapshot(out, deformation, loaded, transform, done) -> None:
-    V = loaded.to_file_order(transform.invert(_current_vertices(deformation)))
-    (out / "snapshots").mkdir(exist_ok=True)
-    write_obj(out / "snapshots" / f"iter_{done:05d}.obj", V, loaded.F_file)
+def _snapshot_path(out: Path, done: int) -> Path:
+    return out / "snapshots" / f"iter_{done:05d}.obj"
 
 
-def _finish(out, deformation, loaded, transform, cfg, encoder, rows, done, wall, images, interrupted=False) -> dict:
-    V_res = _current_vertices(deformation)
-    paths = write_mesh_outputs(out, loaded, transform, deformation.V0.double().numpy(), V_res)
+def _snapshot(run: _Run) -> None:
+    """snapshots/iter_N.obj in the input's frame; the unit-frame vertices stay in memory."""
+    V = _current_vertices(run.deformation)
+    run.snapshots.append((run.done, V))
+    write_obj(_snapshot_path(run.out, run.done), run.loaded.to_file_order(run.transform.invert(V)), run.loaded.F_file)
+
+
+def _read_snapshots(run: _Run) -> list:
+    """The snapshots a resumed run wrote before, back in the unit frame (the only time they are read)."""
+    found = []
+    for path in sorted((run.out / "snapshots").glob("iter_*.obj")):
+        done = int(path.stem.split("_")[1])
+        if done <= run.done:
+            found.append((done, run.transform.apply(load_mesh(path).V_file[run.loaded.vertex_map])))
+    return found
+
+
+def _finish(run: _Run, images: bool, interrupted: bool = False) -> dict:
+    """The outputs of a run so far: meshes, renders, figures and summary.json; returns the summary."""
+    d, cfg, loaded = run.deformation, run.cfg, run.loaded
+    V_res = _current_vertices(d)
+    V_src = d.V0.double().numpy()
+    paths = write_mesh_outputs(run.out, loaded, run.transform, V_src, V_res)
     if images:
-        for name, img in preview_images(deformation.renderer, V_res).items():
-            save_png(out / "renders" / f"result_{name}.png", img)
-        for name, img in preview_images(deformation.renderer, deformation.V0.numpy()).items():
-            save_png(out / "renders" / f"source_{name}.png", img)
-        snapshots = [transform.apply(load_mesh(p).V_file[loaded.vertex_map])
-                     for p in sorted((out / "snapshots").glob("iter_*.obj"))][-6:]
-        write_figures(out, deformation.V0.double().numpy(), V_res, loaded.F, snapshots, rows,
-                      res=max(96, min(256, 2 * cfg.res)))
+        for name, img in preview_images(d.renderer, V_res).items():
+            save_png(run.out / "renders" / f"result_{name}.png", img)
+        for name, img in preview_images(d.renderer, d.V0.numpy()).items():
+            save_png(run.out / "renders" / f"source_{name}.png", img)
+        snapshots = [V for _, V in run.snapshots][-FIGURE_SNAPSHOTS:]
+        write_figures(run.out, V_src, V_res, loaded.F, snapshots, run.rows, res=max(96, min(256, 2 * cfg.res)))
+    rows = run.rows
     stage_means = {s: float(np.mean([r["times"].get(s, 0.0) for r in rows])) if rows else 0.0 for s in STAGES}
     last = rows[-1] if rows else {}
     summary = {
-        "iterations_done": done,
+        "iterations_done": run.done,
         "iterations": cfg.iters,
         "interrupted": interrupted,
-        "wall_time_s": round(wall, 3),
+        "wall_time_s": round(run.wall, 3),
         "mean_time_per_iteration_s": round(sum(stage_means.values()), 4),
         "mean_time_per_stage_s": {k: round(v, 5) for k, v in stage_means.items()},
-        "final_losses": {k: last[k] for k in ("clip", "delta_clip", "identity", "view_consistency", "total") if k in last},
-        "rolled_back_steps": deformation.rollbacks,
-        "encoder": encoder.describe(),
+        "final_losses": {k: last[k] for k in (*LOSS_NAMES, "total") if k in last},
+        "rolled_back_steps": d.rollbacks,
+        "encoder": run.encoder.describe(),
         "mesh": {"vertices": int(loaded.n_file_verts), "faces": int(len(loaded.F_file)),
                  "input": str(loaded.path)},
         "outputs": {k: str(v) for k, v in paths.items()},
     }
-    write_json(out / "summary.json", summary)
+    write_json(run.out / "summary.json", summary)
     return summary

@@ -6,7 +6,7 @@ import pytest
 from PIL import Image
 
 from mideform.cli import main
-from mideform.geometry.mesh import write_obj
+from mideform.geometry import write_obj
 from mideform.geometry.shapes import icosphere
 
 BAD = Path(__file__).parent / "data" / "mesh" / "bad"

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from mideform.cli import main
-from mideform.geometry.mesh import load_mesh, write_obj
+from mideform.geometry import load_mesh, write_obj
 from mideform.optimize.deformation import Deformation
 from mideform.run import deform
 from mideform.geometry.shapes import icosphere
@@ -51,7 +51,10 @@ def test_tiny_deform_writes_every_output(tmp_path, mesh_with_unreferenced):
     assert np.allclose(res.V_file[1:].mean(0), src.V_file[1:].mean(0), atol=0.05)  # input frame kept
     assert summary["iterations_done"] == 4 and summary["encoder"]["name"] == "tiny"
     assert set(summary["final_losses"]) == {"clip", "delta_clip", "identity", "view_consistency", "total"}
-    assert all(v >= 0 for v in summary["mean_time_per_stage_s"].values())
+    stages = summary["mean_time_per_stage_s"]
+    # every stage of the loop is timed, and the stages add up to the time per iteration
+    assert all(stages[k] > 0 for k in ("poisson", "render_fwd", "render_bwd", "encoder_fwd", "encoder_bwd", "vc_features"))
+    assert sum(stages.values()) == pytest.approx(summary["mean_time_per_iteration_s"], abs=1e-3)
     rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
     assert [r["iter"] for r in rows] == [0, 1, 2, 3]
     assert rows[0]["identity"] == 0.0 and rows[-1]["identity"] > 0.0
@@ -164,39 +167,48 @@ def test_lr_decay_falls_over_the_last_part_of_the_run(tmp_path, mesh_with_unrefe
 
 
 def test_view_elevations_follow_elev_beta(tmp_path, mesh_with_unreferenced):
-    import types
-
     from mideform.config import ConfigError, DeformConfig
-    from mideform.optimize.deformation import Deformation
+    from mideform.optimize.views import iteration_views
 
-    # Deformation.views needs only the config and a background sampler
     for beta, lo, hi in ((5.0, 8, 12), (2.0, 18, 22)):
-        stub = types.SimpleNamespace(cfg=DeformConfig(views=400, elev_beta=beta),
-                                     renderer=types.SimpleNamespace(random_background=lambda rng: None))
-        cams = Deformation.views(stub, 0, 1.0)[0]
+        cams = iteration_views(DeformConfig(views=400, elev_beta=beta), 0, 1.0).cameras
         assert lo < np.mean([c.elevation for c in cams]) < hi
     with pytest.raises(ConfigError, match="elev_beta=0"):
         deform(mesh_with_unreferenced, "a cube", None, tmp_path / "bad", images=False, elev_beta=0, **TINY)
 
 
 def test_flipped_views_are_drawn_and_never_paired_with_upright_ones(tmp_path, mesh_with_unreferenced):
-    import types
-
     from mideform.config import ConfigError, DeformConfig
+    from mideform.optimize.views import iteration_views
 
     for vc_views in (0, 2, 4):
-        stub = types.SimpleNamespace(cfg=DeformConfig(views=8, flip_views=0.5, vc_views=vc_views),
-                                     renderer=types.SimpleNamespace(random_background=lambda rng: None))
+        cfg = DeformConfig(views=8, flip_views=0.5, vc_views=vc_views, vc_every=1)
         n_pairs = 0
         for t in range(30):
-            cams, _, _, rng = Deformation.views(stub, t, 1.0)
-            sel, pairs = Deformation._vc_selection(stub, cams, rng)
-            assert all(cams[sel[i]].upside_down == cams[sel[j]].upside_down for i, j in pairs)
-            n_pairs += len(pairs)
+            v = iteration_views(cfg, t, 1.0)
+            sel = v.vc_views
+            assert len(sel) == (8 if vc_views == 0 else vc_views)
+            assert all(v.cameras[sel[i]].upside_down == v.cameras[sel[j]].upside_down for i, j in v.vc_pairs)
+            n_pairs += len(v.vc_pairs)
         assert n_pairs > 0
-    assert 0 < np.mean([c.upside_down for t in range(20) for c in Deformation.views(stub, t, 1.0)[0]]) < 1
+    assert 0 < np.mean([c.upside_down for t in range(20) for c in iteration_views(cfg, t, 1.0).cameras]) < 1
     with pytest.raises(ConfigError, match="flip_views=2"):
         deform(mesh_with_unreferenced, "a cube", None, tmp_path / "bad", images=False, flip_views=2, **TINY)
+
+
+def test_views_are_a_function_of_config_iteration_and_extent():
+    from mideform.config import DeformConfig
+    from mideform.optimize.views import iteration_views
+
+    cfg = DeformConfig(views=6, vc_every=2, cameras="framed")
+    a, b = iteration_views(cfg, 3, 1.0), iteration_views(cfg, 3, 1.0)
+    assert a.cameras == b.cameras and a.seeds == b.seeds
+    assert all(np.array_equal(x, y) for x, y in zip(a.backgrounds, b.backgrounds))
+    assert iteration_views(cfg, 4, 1.0).seeds != a.seeds  # another iteration, other views
+    assert a.vc_views == () and a.vc_pairs == ()  # odd iteration: no view consistency (vc_every 2)
+    assert len(iteration_views(cfg, 4, 1.0).vc_views) == 2
+    # framed cameras follow the mesh's size
+    assert iteration_views(cfg, 3, 2.0).cameras[0].distance > a.cameras[0].distance
 
 
 def test_ablations_run(tmp_path, mesh_with_unreferenced):
@@ -227,7 +239,10 @@ def test_scene_xml_input(tmp_path, mesh_with_unreferenced):
         (["--prompt", "a cube", "--iters", "0"], "iters"),
         (["--prompt", "a cube", "--encoder", "bundled", "--vc-stride", "12"], "patch strides 16, 8, 4, 2, 1, got 12"),
         (["--prompt", "a cube", "--vc-stride", "40"], "stride must be an int in 1..16"),
-        (["--prompt", "a cube", "--preset", "fast"], "unknown preset"),
+        (["--prompt", "a cube", "--preset", "fast"], "invalid choice: 'fast' (choose from 'cpu', 'paper', 'demo', 'tiny')"),
+        (["--prompt", "a cube", "--cameras", "close"], "invalid choice: 'close'"),
+        (["--prompt", "a cube", "--lr", "fast"], "--lr: invalid float value: 'fast'"),
+        (["--prompt", "a cube", "--vc-views", "1"], "vc_views=1: view consistency compares views"),
     ],
 )
 def test_bad_run_arguments(capsys, tmp_path, mesh_with_unreferenced, monkeypatch, args, needle):
@@ -266,8 +281,9 @@ def test_top_level_deform_is_the_run_function():
 
 
 def test_framed_cameras_fill_the_view_and_bad_camera_mode_is_refused(tmp_path, mesh_with_unreferenced):
-    from mideform.render.cameras import sample_cameras
     from mideform.config import ConfigError, resolve_config
+    from mideform.render.cameras import sample_cameras
+    from mideform.render.renderer import Renderer
 
     rng = np.random.default_rng(0)
     for cam in sample_cameras(rng, 50, extent=2.0, framed=True):
@@ -276,5 +292,23 @@ def test_framed_cameras_fill_the_view_and_bad_camera_mode_is_refused(tmp_path, m
     assert resolve_config("demo").cameras == "framed" and resolve_config("cpu").cameras == "reference"
     with pytest.raises(ConfigError, match="cameras='close'"):
         deform(mesh_with_unreferenced, "a cube", None, tmp_path / "o", images=False, cameras="close", **TINY)
-    s = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "f", images=False, cameras="framed", **TINY)
-    assert s["iterations"] == 4
+    # a run with cameras="framed" renders from framed views: its first view is the framed camera
+    seen = []
+    real_render = Renderer.render
+
+    def recording(self, V, camera, *a, **k):
+        seen.append(camera)
+        return real_render(self, V, camera, *a, **k)
+
+    from mideform.optimize.views import iteration_views
+
+    Renderer.render = recording
+    try:
+        deform(mesh_with_unreferenced, "a cube", None, tmp_path / "f", images=False, cameras="framed", **TINY)
+    finally:
+        Renderer.render = real_render
+    cfg = resolve_config("tiny", prompt="a cube", cameras="framed")
+    expected = iteration_views(cfg, 0, 1.0).cameras[0]
+    assert seen[0].fov == expected.fov and seen[0].distance == pytest.approx(expected.distance, rel=1e-5)
+    reference = iteration_views(resolve_config("tiny", prompt="a cube"), 0, 1.0).cameras[0]
+    assert abs(reference.distance - expected.distance) > 1e-2  # the other mode would have been told apart

@@ -6,12 +6,39 @@ Embeddings are L2-normalised here (encoders return raw ones), as in the referenc
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["clip_loss", "delta_clip_loss", "DELTA_EPS", "identity_loss", "view_consistency_loss", "close_view_pairs",
+__all__ = ["LossTerm", "LOSS_TERMS", "LOSS_NAMES", "loss_weights", "clip_loss", "delta_clip_loss", "DELTA_EPS", "identity_loss", "view_consistency_loss", "close_view_pairs",
            "sample_tokens"]
+
+
+@dataclass(frozen=True)
+class LossTerm:
+    """One term of the total loss: its name (in logs, summaries, tables and plots), the
+    ``DeformConfig`` field that weights it, and a short description."""
+
+    name: str
+    weight: str
+    description: str
+
+
+# The one declaration of the loss terms, in the order they are logged and plotted.
+LOSS_TERMS = (
+    LossTerm("clip", "w_clip", "CLIP: −cosine of the views to the prompt"),
+    LossTerm("delta_clip", "w_delta", "directional CLIP: −cosine of the image change to the text change"),
+    LossTerm("identity", "alpha", "identity regulariser ‖J − J₀‖²"),
+    LossTerm("view_consistency", "beta", "view consistency of patch features across close views"),
+)
+LOSS_NAMES = tuple(term.name for term in LOSS_TERMS)
+
+
+def loss_weights(config) -> dict[str, float]:
+    """{term name: its weight} read from a ``DeformConfig``."""
+    return {term.name: float(getattr(config, term.weight)) for term in LOSS_TERMS}
 
 
 def clip_loss(image_emb: torch.Tensor, text_emb: torch.Tensor) -> torch.Tensor:

@@ -5,14 +5,14 @@ by code) and renders it from ``Camera``s. Vertex positions come from a torch ten
 back through ``dr.wrap`` with the ``direct_projective`` integrator, so silhouettes contribute.
 
 Mitsuba's backward pass re-renders the *current* scene: call ``.backward()`` on what depends on a
-view before rendering the next one (``render_views`` does this for you when given a loss).
+view before rendering the next one. ``mideform.render.differentiable.render_views`` renders a batch
+of views as one torch op whose backward calls ``Renderer.backward`` per view.
 """
 from __future__ import annotations
 
 import os
 import tempfile
 from pathlib import Path
-from xml.etree import ElementTree
 
 import numpy as np
 import torch
@@ -20,55 +20,11 @@ import torch
 from .backend import mitsuba
 from .backgrounds import random_background
 from .cameras import Camera
+from .scenes import DEFAULT_SCENE, SCENES_DIR, SceneError, check_scene_xml, scene_parameters
 
-_PACKAGE = Path(__file__).resolve().parents[1]  # mideform/
-# a checkout (and an editable install) reads the repository's scenes/; a wheel installs them
-# as mideform/scenes (pyproject.toml's package-dir)
-SCENES_DIR = next((p for p in (_PACKAGE.parent / "scenes", _PACKAGE / "scenes") if (p / "default.xml").is_file()),
-                  _PACKAGE.parent / "scenes")
-DEFAULT_SCENE = SCENES_DIR / "default.xml"
 BACKGROUND_SIZE = (64, 128)
 
-__all__ = ["Renderer", "SceneError", "DEFAULT_SCENE", "SCENES_DIR"]
-
-
-class SceneError(ValueError):
-    """A scene XML that cannot be used; the message says what to change."""
-
-
-def parse_scene_xml(path: Path):
-    """The root element of a scene XML; SceneError (one line) if it is missing or not XML."""
-    path = Path(path)
-    if not path.is_file():
-        raise SceneError(f"{path}: scene file not found; pass an existing Mitsuba scene XML (see scenes/)")
-    try:
-        return ElementTree.parse(path).getroot()
-    except ElementTree.ParseError as exc:
-        raise SceneError(f"{path}: not valid XML ({exc}); fix the file or start from scenes/default.xml") from None
-
-
-def _check_scene_xml(path: Path) -> None:
-    """Fail early with one line for the common mistakes, before Mitsuba's multi-line errors."""
-    root = parse_scene_xml(path)
-    if root.tag != "scene":
-        raise SceneError(f"{path}: root element is <{root.tag}>, expected <scene>; start from scenes/default.xml")
-    shapes = [s for s in root.iter("shape") if s.get("id") == "mesh"]
-    if not shapes:
-        raise SceneError(
-            f'{path}: no <shape type="ply" id="mesh"> with filename "$mesh"; add one (see scenes/default.xml)'
-        )
-    if not any(s.get("id") == "sensor" for s in root.iter("sensor")):
-        raise SceneError(f'{path}: no <sensor id="sensor">; add one (see scenes/default.xml)')
-
-
-def _scene_parameters(path: Path) -> set[str]:
-    """Names ``$name`` used in attribute values of a scene XML (not in comments)."""
-    used = set()
-    for element in ElementTree.parse(path).getroot().iter():
-        for value in element.attrib.values():
-            if value.startswith("$"):
-                used.add(value[1:])
-    return used
+__all__ = ["Renderer", "SceneError", "DEFAULT_SCENE", "SCENES_DIR", "BACKGROUND_SIZE"]
 
 
 def _envmap_data(img: np.ndarray) -> np.ndarray:
@@ -103,7 +59,7 @@ class Renderer:
         if self.res < 1 or self.spp < 1 or self.sppp < 0:
             raise ValueError(f"res={res}, spp={spp}, sppp={sppp}: need res >= 1, spp >= 1, sppp >= 0")
         self.scene_path = Path(scene) if scene is not None else DEFAULT_SCENE
-        _check_scene_xml(self.scene_path)
+        check_scene_xml(self.scene_path)
         V = np.asarray(V, dtype=np.float32)
         F = np.asarray(F, dtype=np.uint32)
         self.n_verts = len(V)
@@ -119,7 +75,7 @@ class Renderer:
             mi.Bitmap(np.full(BACKGROUND_SIZE + (3,), 0.5, np.float32)).write(bg)
             offered = dict(mesh=ply, background=bg, res=str(self.res), spp=str(self.spp), sppp=str(self.sppp))
             # Mitsuba rejects parameters a file does not use: pass only the ones it names
-            used = _scene_parameters(self.scene_path)
+            used = scene_parameters(self.scene_path)
             kwargs = {k: v for k, v in offered.items() if k in used}
             try:
                 self.scene = mi.load_file(str(self.scene_path), **kwargs)

@@ -1,0 +1,83 @@
+"""The random views of one iteration, as a pure function of (config, iteration, extent).
+
+Every iteration draws its cameras, backgrounds, Mitsuba seeds and view-consistency selection
+from ``default_rng([seed, t])`` in that order, so a run is reproducible and a resumed run sees
+exactly the views an uninterrupted one would.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import DeformConfig
+from ..guidance.losses import close_view_pairs
+from ..render.backgrounds import random_background
+from ..render.cameras import Camera, sample_cameras
+from ..render.renderer import BACKGROUND_SIZE
+
+__all__ = ["Views", "iteration_views", "vc_active"]
+
+
+@dataclass(frozen=True)
+class Views:
+    """The views of one iteration.
+
+    cameras, backgrounds ((h,w,3) float lat-long images), seeds : one per view. vc_views : the
+    indices of the views that get patch tokens for view consistency (empty when it is off this
+    iteration); vc_pairs : pairs (i, j) of positions in ``vc_views`` to compare.
+    """
+
+    cameras: tuple[Camera, ...]
+    backgrounds: tuple[np.ndarray, ...]
+    seeds: tuple[int, ...]
+    vc_views: tuple[int, ...] = ()
+    vc_pairs: tuple[tuple[int, int], ...] = ()
+
+    def __len__(self) -> int:
+        return len(self.cameras)
+
+
+def vc_active(cfg: DeformConfig, t: int) -> bool:
+    """Whether iteration t has the view-consistency term."""
+    return cfg.vc and cfg.beta > 0 and cfg.views >= 2 and t % cfg.vc_every == 0
+
+
+def iteration_views(cfg: DeformConfig, t: int, extent: float) -> Views:
+    """The views of iteration t of a run with settings ``cfg``; extent : the mesh's half size now."""
+    rng = np.random.default_rng([cfg.seed, t])
+    cams = sample_cameras(rng, cfg.views, extent=extent, framed=cfg.cameras == "framed",
+                          elev_beta=cfg.elev_beta, flip=cfg.flip_views)
+    bgs = tuple(random_background(rng, None, BACKGROUND_SIZE) for _ in cams)
+    seeds = tuple(int(x) for x in rng.integers(0, 2**31 - 2, size=len(cams)))
+    sel, pairs = _vc_selection(cams, cfg.vc_views, rng) if vc_active(cfg, t) else ((), ())
+    return Views(tuple(cams), bgs, seeds, tuple(sel), tuple(pairs))
+
+
+def _vc_selection(cams, vc_views: int, rng: np.random.Generator):
+    """Which views get patch tokens, and which pairs of them to compare. Views the right way up are
+    not paired with upside-down ones: their patch tokens differ by the turn.
+
+    vc_views : 0 (or ≥ the number of views) for all views, paired by ``close_view_pairs``; else
+    a random anchor and its nearest views, until vc_views are chosen (one draw from ``rng``).
+    """
+    k = len(cams)
+    el = [c.elevation for c in cams]
+    az = [c.azimuth for c in cams]
+    flip = np.array([c.upside_down for c in cams])
+
+    def same_way_up(pairs, views):
+        """The pairs (indices into ``views``) whose two views are turned the same way."""
+        return [(i, j) for i, j in pairs if flip[views[i]] == flip[views[j]]]
+
+    if vc_views == 0 or vc_views >= k:
+        return list(range(k)), same_way_up(close_view_pairs(el, az), range(k))
+    d_az = np.abs((np.subtract.outer(az, az) + 180.0) % 360.0 - 180.0)
+    dist = d_az + np.abs(np.subtract.outer(el, el)) + 1e3 * (flip[:, None] != flip[None, :])
+    chosen = [int(rng.integers(k))]
+    while len(chosen) < vc_views:
+        rest = [i for i in range(k) if i not in chosen]
+        chosen.append(min(rest, key=lambda i: dist[i, chosen].min()))
+    chosen.sort()
+    sel_el, sel_az = [el[i] for i in chosen], [az[i] for i in chosen]
+    return chosen, same_way_up(close_view_pairs(sel_el, sel_az, max_elev=90.0, max_azim=90.0), chosen)

@@ -1,0 +1,64 @@
+"""``render_views``: a batch of views of a deforming mesh as one differentiable torch op.
+
+    images = render_views(renderer, V, cameras, backgrounds, seeds)      # (b,H,W,3)
+    loss(images).backward()                                              # V.grad: Σ_views adjoint
+
+Forward renders every view without gradients. Backward runs Mitsuba's adjoint
+(``Renderer.backward``) once per view, with the same seeds, and sums the vertex gradients.
+Rendering is deferred this way because Mitsuba's backward pass re-renders the *current* scene:
+a view's gradient must be taken with that view's camera and background set, after the losses,
+which need all views at once, have given the image gradients.
+"""
+from __future__ import annotations
+
+import time
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from .cameras import Camera
+
+__all__ = ["render_views"]
+
+
+def render_views(renderer, V: torch.Tensor, cameras: Sequence[Camera], backgrounds: Sequence[np.ndarray | None],
+                 seeds: Sequence[int], times: dict | None = None) -> torch.Tensor:
+    """Render V from each camera; differentiable in V through Mitsuba's adjoint.
+
+    renderer : a ``Renderer`` of this mesh; V : (n,3) float tensor; cameras, backgrounds, seeds :
+    one per view (background (h,w,3) or None to keep the scene's). Returns (b,res,res,3) float32
+    linear RGB on V's device. times : optional dict; the forward and backward seconds are added
+    to ``times["render_fwd"]`` and ``times["render_bwd"]``.
+    """
+    if not (len(cameras) == len(backgrounds) == len(seeds)):
+        raise ValueError(f"{len(cameras)} cameras, {len(backgrounds)} backgrounds, {len(seeds)} seeds: need one each per view")
+    return _RenderViews.apply(V, renderer, tuple(cameras), tuple(backgrounds), tuple(int(s) for s in seeds), times)
+
+
+class _RenderViews(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, V, renderer, cameras, backgrounds, seeds, times):
+        t0 = time.perf_counter()
+        Vd = V.detach()
+        with torch.no_grad():
+            images = torch.stack([renderer.render(Vd, c, bg, seed=s) for c, bg, s in zip(cameras, backgrounds, seeds)])
+        ctx.renderer, ctx.views, ctx.times = renderer, list(zip(cameras, backgrounds, seeds)), times
+        ctx.save_for_backward(Vd)
+        _add(times, "render_fwd", t0)
+        return images.to(V.device)
+
+    @staticmethod
+    def backward(ctx, grad_images):
+        t0 = time.perf_counter()
+        (Vd,) = ctx.saved_tensors
+        grad_V = torch.zeros_like(Vd, dtype=torch.float32)
+        for i, (c, bg, s) in enumerate(ctx.views):
+            grad_V += ctx.renderer.backward(Vd, c, grad_images[i], bg, seed=s)
+        _add(ctx.times, "render_bwd", t0)
+        return grad_V.to(dtype=Vd.dtype, device=Vd.device), None, None, None, None, None
+
+
+def _add(times: dict | None, stage: str, since: float) -> None:
+    if times is not None:
+        times[stage] = times.get(stage, 0.0) + time.perf_counter() - since

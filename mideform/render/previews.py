@@ -1,0 +1,73 @@
+"""Previews: PNG renders of a mesh from fixed views on a plain background, for looking at.
+
+``render_previews`` is ``mideform render``; ``preview_images`` gives the renders a run writes.
+"""
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image
+
+from ..atomic import atomic_write_bytes
+from ..geometry import load_mesh, normalize
+from .cameras import Camera, fixed_cameras, with_key_light
+from .colour import to_uint8
+from .renderer import BACKGROUND_SIZE, Renderer
+
+__all__ = ["save_png", "preview_images", "render_previews", "PREVIEW_BACKGROUND"]
+
+PREVIEW_BACKGROUND = 0.8  # light grey, uniform: previews are for looking, not for the encoder
+
+
+def save_png(path, img: np.ndarray) -> None:
+    """Save an (H,W,3) uint8 image as PNG, atomically."""
+    buf = io.BytesIO()
+    Image.fromarray(np.asarray(img, dtype=np.uint8)).save(buf, format="PNG")
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def preview_images(renderer, V, names=("front", "side", "back", "top"), seed: int = 0, cameras=None) -> dict:
+    """Renders of V (n,3, unit frame) on a uniform background: {name: (res,res,3) uint8}.
+
+    cameras : optional {name: Camera}; by default the fixed views ``names`` framing V.
+    """
+    V = torch.as_tensor(np.asarray(V), dtype=torch.float32)
+    if cameras is None:
+        extent = float((V.max(0).values - V.min(0).values).max()) / 2.0
+        cameras = dict(zip(names, fixed_cameras(names, extent=max(extent, 1e-3))))
+    bg = np.full(BACKGROUND_SIZE + (3,), PREVIEW_BACKGROUND, np.float32)
+    with torch.no_grad():
+        return {name: to_uint8(renderer.render(V, cam, bg, seed=seed)) for name, cam in cameras.items()}
+
+
+def render_previews(mesh, out, scene=None, views=None, res=256, spp=16) -> list[Path]:
+    """PNG previews of a mesh (file path or (V, F)) from fixed views; returns the written paths.
+
+    views : None for front, side, back, top; or a number N of views evenly spaced in azimuth.
+    """
+    if isinstance(mesh, (tuple, list)):
+        V, F = mesh
+    else:
+        m = load_mesh(mesh)
+        V, F = m.V, m.F
+    V, _ = normalize(V)
+    if views is not None and views < 1:
+        raise ValueError(f"--views {views}: must be >= 1")
+    r = Renderer(V, F, scene=scene, res=res, spp=spp)
+    cameras = None
+    if views is not None:
+        base = fixed_cameras(("three_quarter",))[0]
+        cameras = {f"azimuth_{int(round(a)):03d}": with_key_light(Camera(base.elevation, float(a), base.distance, base.fov))
+                   for a in np.linspace(0, 360, views, endpoint=False)}
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    imgs = preview_images(r, V, cameras=cameras)
+    paths = []
+    for name, img in imgs.items():
+        save_png(out / f"{name}.png", img)
+        paths.append(out / f"{name}.png")
+    save_png(out / "preview.png", np.concatenate(list(imgs.values()), axis=1))
+    return paths + [out / "preview.png"]
