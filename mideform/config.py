@@ -1,86 +1,43 @@
-"""Run settings: one typed dataclass, named presets, and loading from JSON/TOML files.
+"""Run settings: one typed dataclass whose fields declare their own help, range and choices.
+
+Each ``DeformConfig`` field is declared once, with ``option(...)``. From that declaration come
+the ``deform`` command's flags and help text (``add_config_flags``), validation
+(``DeformConfig.validate``), the sweep manifest's text-to-value coercion (``parse_setting``) and
+the README's option table (``options_markdown``). Adding a setting is one ``option(...)`` line.
 
 Precedence, lowest first: the preset, a config file, explicit arguments.
 """
 from __future__ import annotations
 
+import argparse
 import json
+import math
 import tomllib
-from dataclasses import asdict, dataclass, fields
+import types
+import typing
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 
 from .render.cameras import REFERENCE_ELEV_BETA
 
-__all__ = ["DeformConfig", "PRESETS", "resolve_config", "ConfigError"]
+__all__ = ["DeformConfig", "PRESETS", "resolve_config", "ConfigError", "option", "parse_setting",
+           "add_config_flags", "config_overrides", "options_markdown"]
 
 
 class ConfigError(ValueError):
     """A setting out of range or unknown; one line naming it and what is allowed."""
 
 
-@dataclass(frozen=True)
-class DeformConfig:
-    """Everything a deformation run depends on (written to ``config.json`` next to the result)."""
+def option(default, help: str, *, low=None, high=None, low_open: bool = False, choices=None, flag: str | None = None,
+           nonzero_except: tuple = (), not_values: tuple = ()):
+    """A ``DeformConfig`` field with its documentation and allowed values.
 
-    prompt: str = ""
-    base_prompt: str | None = None  # None: the directional (Δclip) loss is off
-    encoder: str = "auto"  # CLIP ViT-B/32 (openai) if on this machine, else the bundled model
-    iters: int = 400
-    views: int = 8
-    res: int = 224  # render resolution; renders are resized to the encoder's input size
-    spp: int = 4  # samples per pixel (image); the silhouette term (sppp) dominates backward cost
-    sppp: int = 1  # samples per pixel for silhouette (primary visibility) gradients
-    lr: float = 0.0025
-    lr_decay: float = 0.0  # fraction of the run, at its end, over which the step size falls to 0 (cosine)
-    w_clip: float = 1.0
-    w_delta: float = 1.0
-    alpha: float = 0.5  # identity regulariser ‖J − J₀‖²
-    beta: float = 0.5  # view-consistency loss
-    cameras: str = "reference"  # random views at the reference's distances, or "framed" to the mesh
-    elev_beta: float = REFERENCE_ELEV_BETA  # view elevations Beta(1, elev_beta)·60°: 5 as the reference (10° mean), 2: 20°
-    flip_views: float = 0.0  # share of views from below, upside down (0: the reference's views, all from above)
-    param: str = "jacobians"  # or "vertices" (ablation: per-vertex offsets)
-    vc: bool = True
-    vc_stride: int = 16  # ViT patch stride for the view-consistency tokens (paper: 8 with B/32)
-    vc_views: int = 2  # views per iteration that get tokens (0: all); chosen as close pairs
-    vc_every: int = 2  # view consistency every N iterations (the token pass is the costliest stage)
-    seed: int = 0
-    scene: str | None = None  # scene XML (default scenes/default.xml)
-    snapshot_every: int = 50
-    checkpoint_every: int = 25
-    preset: str = "cpu"
-
-    def validate(self) -> "DeformConfig":
-        """Raise ConfigError for a value out of range; return self."""
-        positive = ("iters", "views", "res", "spp", "vc_stride", "vc_every", "snapshot_every", "checkpoint_every")
-        for name in positive:
-            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
-                raise ConfigError(f"{name}={getattr(self, name)!r}: must be an integer >= 1")
-        for name in ("sppp", "vc_views"):
-            if not isinstance(getattr(self, name), int) or getattr(self, name) < 0:
-                raise ConfigError(f"{name}={getattr(self, name)!r}: must be an integer >= 0")
-        if self.vc_views == 1:
-            raise ConfigError("vc_views=1: view consistency compares views, use 0 (all) or >= 2")
-        for name in ("lr", "w_clip", "w_delta", "alpha", "beta"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not v >= 0 or v == float("inf"):
-                raise ConfigError(f"{name}={v!r}: must be a finite number >= 0")
-        if not isinstance(self.elev_beta, (int, float)) or not 0 < self.elev_beta < float("inf"):
-            raise ConfigError(f"elev_beta={self.elev_beta!r}: must be a finite number > 0 (5: the reference's views)")
-        if not isinstance(self.flip_views, (int, float)) or not 0.0 <= self.flip_views <= 1.0:
-            raise ConfigError(f"flip_views={self.flip_views!r}: must be a share of the views in [0, 1]")
-        if not self.lr > 0:
-            raise ConfigError(f"lr={self.lr!r}: must be > 0")
-        if not isinstance(self.lr_decay, (int, float)) or not 0.0 <= self.lr_decay <= 1.0:
-            raise ConfigError(f"lr_decay={self.lr_decay!r}: must be a fraction of the run in [0, 1]")
-        if self.cameras not in ("reference", "framed"):
-            raise ConfigError(f"cameras={self.cameras!r}: choose 'reference' or 'framed'")
-        if self.param not in ("jacobians", "vertices"):
-            raise ConfigError(f"param={self.param!r}: choose 'jacobians' or 'vertices'")
-        return self
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+    low / high : inclusive bounds (``low_open``: low itself is not allowed); choices : the allowed
+    values; flag : the command-line flag when not ``--`` + the name with dashes; not_values :
+    values refused with a reason, as ((value, reason), …).
+    """
+    meta = dict(help=help, low=low, high=high, low_open=low_open, choices=choices, flag=flag, not_values=not_values)
+    return field(default=default, metadata=meta)
 
 
 PRESETS: dict[str, dict] = {
@@ -98,6 +55,195 @@ PRESETS: dict[str, dict] = {
 }
 
 
+@dataclass(frozen=True)
+class DeformConfig:
+    """Everything a deformation run depends on (written to ``config.json`` next to the result)."""
+
+    prompt: str = option("", "text describing the target shape")
+    base_prompt: str | None = option(None, "text describing the source mesh; turns on the directional (ΔCLIP) loss")
+    encoder: str = option("auto", "encoder spec: auto (CLIP ViT-B/32 if on this machine, else bundled), ViT-B-32, "
+                                  "ViT-B-16:laion2b_s34b_b79k, ViT-B-32:/path.safetensors, bundled, tiny")
+    iters: int = option(400, "iterations", low=1)
+    views: int = option(8, "random views rendered per iteration", low=1)
+    res: int = option(224, "render resolution in pixels (renders are resized to the encoder's input)", low=1)
+    spp: int = option(4, "samples per pixel of the image", low=1)
+    sppp: int = option(1, "samples per pixel for the silhouette (primary visibility) gradients", low=0)
+    lr: float = option(0.0025, "Adam step size", low=0, low_open=True)
+    lr_decay: float = option(0.0, "fraction of the run, at its end, over which the step size falls to 0 (cosine)",
+                             low=0, high=1)
+    w_clip: float = option(1.0, "weight of the CLIP loss", low=0)
+    w_delta: float = option(1.0, "weight of the directional (ΔCLIP) loss", low=0)
+    alpha: float = option(0.5, "weight of the identity regulariser ‖J − J₀‖²", low=0)
+    beta: float = option(0.5, "weight of the view-consistency loss", low=0)
+    cameras: str = option("reference", "random views at the reference's distances, or framed to the mesh",
+                          choices=("reference", "framed"))
+    elev_beta: float = option(REFERENCE_ELEV_BETA, "view elevations Beta(1, B)·60°: 5 as the reference (10° on average), "
+                                                   "2: 20°", low=0, low_open=True)
+    flip_views: float = option(0.0, "share of views from below, turned upside down so that the underside is seen as "
+                                    "a top (0: the reference's, all from above)", low=0, high=1)
+    param: str = option("jacobians", "what is optimised: per-face Jacobians, or per-vertex offsets (the paper's "
+                                     "ablation)", choices=("jacobians", "vertices"))
+    vc: bool = option(True, "the view-consistency loss (--no-vc: the paper's ablation)")
+    vc_stride: int = option(16, "ViT patch stride of the view-consistency tokens (paper: 8 with B/32)", low=1)
+    vc_views: int = option(2, "views per iteration that get tokens (0: all), chosen as close pairs", low=0,
+                           not_values=((1, "view consistency compares views, use 0 (all) or >= 2"),))
+    vc_every: int = option(2, "view consistency every N iterations (the token pass is the costliest stage)", low=1)
+    seed: int = option(0, "seed of the random views")
+    scene: str | None = option(None, "Mitsuba scene XML to render with (none: scenes/default.xml)")
+    snapshot_every: int = option(50, "write a snapshot mesh every N iterations", low=1)
+    checkpoint_every: int = option(25, "write a checkpoint every N iterations", low=1)
+    preset: str = option("cpu", "named settings under the others (the table in the README)", choices=tuple(PRESETS))
+
+    def validate(self) -> "DeformConfig":
+        """Raise ConfigError for a value of the wrong type or out of range; return self."""
+        for f in fields(self):
+            _check(f, getattr(self, f.name))
+        return self
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+_FIELDS = {f.name: f for f in fields(DeformConfig)}
+
+
+# --- one field: its type, range and text form ---------------------------------------------------
+def _kind(f) -> type:
+    """The value type of a field: bool, int, float or str (``str | None`` is str)."""
+    hint = typing.get_type_hints(DeformConfig)[f.name]
+    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
+        hint = next(a for a in typing.get_args(hint) if a is not type(None))
+    return hint
+
+
+def _optional(f) -> bool:
+    return f.default is None
+
+
+def _allowed(f) -> str:
+    """What a field accepts, in words ("an integer >= 1", "a number in [0, 1]", "one of 'a', 'b'")."""
+    m, kind = f.metadata, _kind(f)
+    if m["choices"]:
+        return "one of " + ", ".join(repr(c) for c in m["choices"])
+    if kind is bool:
+        return "true or false"
+    noun = "an integer" if kind is int else "a finite number" if kind is float else "text"
+    lo, hi = m["low"], m["high"]
+    if lo is not None and hi is not None:
+        return f"{noun} in [{lo:g}, {hi:g}]" if kind is float else f"{noun} in {lo}..{hi}"
+    if lo is not None:
+        return f"{noun} {'>' if m['low_open'] else '>='} {lo:g}"
+    return noun
+
+
+def _check(f, v) -> None:
+    m, kind = f.metadata, _kind(f)
+    if v is None and _optional(f):
+        return
+    ok_type = (isinstance(v, bool) if kind is bool else
+               isinstance(v, int) and not isinstance(v, bool) if kind is int else
+               isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) if kind is float else
+               isinstance(v, str))
+    bad = not ok_type
+    if not bad and m["choices"]:
+        bad = v not in m["choices"]
+    if not bad and m["low"] is not None:
+        bad = v <= m["low"] if m["low_open"] else v < m["low"]
+    if not bad and m["high"] is not None:
+        bad = v > m["high"]
+    if bad:
+        raise ConfigError(f"{f.name}={v!r}: must be {_allowed(f)}")
+    for value, reason in m["not_values"]:
+        if v == value:
+            raise ConfigError(f"{f.name}={v!r}: {reason}")
+
+
+def parse_setting(name: str, text):
+    """A setting's value from text, by the field's declared type ('10' -> 10, 'false' -> False).
+
+    Non-text values are returned as they are (validation happens in ``resolve_config``).
+    """
+    if name not in _FIELDS:
+        raise ConfigError(f"unknown setting {name!r}; known: {', '.join(sorted(_FIELDS))}")
+    if not isinstance(text, str):
+        return text
+    f, v = _FIELDS[name], text.strip()
+    kind = _kind(f)
+    if _optional(f) and v.lower() in ("none", "null", ""):
+        return None
+    try:
+        if kind is bool:
+            if v.lower() in ("true", "1", "yes"):
+                return True
+            if v.lower() in ("false", "0", "no"):
+                return False
+            raise ValueError
+        if kind is int:
+            return int(v)
+        if kind is float:
+            return float(v)
+    except ValueError:
+        raise ConfigError(f"{name}={text!r}: must be {_allowed(f)}") from None
+    return v
+
+
+# --- the command line -----------------------------------------------------------------------------
+def _flag(f) -> str:
+    return f.metadata["flag"] or "--" + f.name.replace("_", "-")
+
+
+def _defaults_text(f) -> str:
+    """'default: 400; paper: 2500, demo: 200, tiny: 4' — the real default and every preset's."""
+    def show(v):
+        return "none" if v is None else str(v).lower() if isinstance(v, bool) else str(v)
+
+    parts = ["required" if f.default == "" else f"default: {show(f.default)}"]
+    by_preset = [f"{p}: {show(vals[f.name])}" for p, vals in PRESETS.items() if f.name in vals]
+    return "; ".join(parts + ([", ".join(by_preset)] if by_preset else []))
+
+
+def add_config_flags(parser: argparse.ArgumentParser, *, skip=(), required=(), defaults=None) -> None:
+    """One flag per ``DeformConfig`` field (bools as --name / --no-name), help from the declaration.
+
+    Flags default to None, so that a value not given leaves the preset's and the config file's.
+    skip : fields without a flag; required : fields whose flag must be given; defaults : {field:
+    value} that this command uses instead of the declared default (shown in the help).
+    """
+    defaults = defaults or {}
+    for f in fields(DeformConfig):
+        if f.name in skip:
+            continue
+        m, kind = f.metadata, _kind(f)
+        shown = f"default here: {defaults[f.name]}" if f.name in defaults else _defaults_text(f)
+        help_text = f"{m['help']} ({shown})".replace("%", "%%")
+        kw = dict(dest=f.name, default=defaults.get(f.name), help=help_text)
+        if f.name in required:
+            kw.update(required=True, help=f"{m['help']} (required)")
+        if kind is bool:
+            parser.add_argument(_flag(f), action=argparse.BooleanOptionalAction, **kw)
+        else:
+            metavar = None if m["choices"] else f.name.upper()
+            parser.add_argument(_flag(f), type=kind, choices=m["choices"], metavar=metavar, **kw)
+
+
+def config_overrides(args: argparse.Namespace) -> dict:
+    """The settings given on the command line: {field: value} for every flag that was given
+    (``preset`` is not among them: it is ``resolve_config``'s own argument)."""
+    return {f.name: getattr(args, f.name) for f in fields(DeformConfig)
+            if f.name != "preset" and getattr(args, f.name, None) is not None}
+
+
+def options_markdown() -> str:
+    """The README's option table: flag, meaning, default and presets, allowed values."""
+    rows = ["| flag | setting | default (presets) | allowed |", "|---|---|---|---|"]
+    for f in fields(DeformConfig):
+        flag = _flag(f) + (f" / --no-{f.name.replace('_', '-')}" if _kind(f) is bool else "")
+        allowed = "optional text" if _optional(f) and _kind(f) is str else _allowed(f)
+        rows.append(f"| `{flag}` | {f.metadata['help']} | {_defaults_text(f)} | {allowed} |")
+    return "\n".join(rows) + "\n"
+
+
+# --- presets and files ------------------------------------------------------------------------
 def _read_file(path: Path) -> dict:
     if not path.is_file():
         raise ConfigError(f"{path}: config file not found")
@@ -126,8 +272,7 @@ def resolve_config(preset: str = "cpu", config_file=None, **overrides) -> Deform
             values = dict(PRESETS[data["preset"]], preset=data["preset"])
         values.update(data)
     values.update({k: v for k, v in overrides.items() if v is not None})
-    known = {f.name for f in fields(DeformConfig)}
-    unknown = sorted(set(values) - known)
+    unknown = sorted(set(values) - set(_FIELDS))
     if unknown:
-        raise ConfigError(f"unknown setting(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        raise ConfigError(f"unknown setting(s) {', '.join(unknown)}; known: {', '.join(sorted(_FIELDS))}")
     return DeformConfig(**values).validate()

@@ -13,6 +13,7 @@ import numpy as np
 
 from ..config import resolve_config
 from ..optimize.deformation import STAGES, Deformation
+from ..optimize.views import vc_active
 
 __all__ = ["run_bench", "time_iterations"]
 
@@ -28,7 +29,7 @@ def time_iterations(V, F, cfg, encoder, iters: int) -> dict:
         times = d.step(t).times
         for k, v in times.items():
             sums[k] += v
-        if d.vc_active(t):
+        if vc_active(cfg, t):
             with_vc.append(sum(times.values()))
     wall = (time.perf_counter() - t0) / iters
     out = {k: v / iters for k, v in sums.items()}
@@ -49,25 +50,27 @@ def _print(label, times):
         print(f"  iterations that compute view consistency: {times['with_vc']:.3f} s each")
 
 
-def run_bench(args) -> dict:
-    from ..guidance.encoders import load_encoder
+def run_bench(settings: dict, preset: str = "cpu", iters: int = 6, subdivisions: int = 4,
+              compare_vc: bool = False) -> dict:
+    """Time ``iters`` iterations on icosphere(subdivisions) with ``settings`` (DeformConfig fields over
+    the preset); with ``compare_vc`` also without view consistency. Prints and returns the times."""
     from ..geometry.shapes import icosphere
+    from ..guidance.encoders import load_encoder
 
-    V, F = icosphere(args.subdivisions)
-    over = dict(prompt="a cube", base_prompt="a sphere", views=args.views, res=args.res,
-                vc_stride=args.vc_stride, vc_views=args.vc_views, encoder=args.encoder, spp=args.spp)
-    cfg = resolve_config("cpu", **over)
+    V, F = icosphere(subdivisions)
+    over = dict(dict(prompt="a cube", base_prompt="a sphere", encoder="random:ViT-B-32"), **settings)
+    cfg = resolve_config(preset, **over)
     encoder = load_encoder(cfg.encoder)
-    print(f"mesh: icosphere({args.subdivisions}) {len(V)} vertices, {len(F)} faces; encoder {cfg.encoder}; "
+    print(f"mesh: icosphere({subdivisions}) {len(V)} vertices, {len(F)} faces; encoder {cfg.encoder}; "
           f"{cfg.views} views at {cfg.res}², spp {cfg.spp}, sppp {cfg.sppp}; "
-          f"vc stride {cfg.vc_stride} on {cfg.vc_views or 'all'} views; {args.iters} iterations")
+          f"vc stride {cfg.vc_stride} on {cfg.vc_views or 'all'} views; {iters} iterations")
     results = {}
-    if not args.no_vc:
-        results["all losses"] = time_iterations(V, F, cfg, encoder, args.iters)
+    if cfg.vc:
+        results["all losses"] = time_iterations(V, F, cfg, encoder, iters)
         _print("all losses", results["all losses"])
-    if args.no_vc or args.compare_vc:
-        cfg_novc = resolve_config("cpu", **over, vc=False)
-        results["no view consistency"] = time_iterations(V, F, cfg_novc, encoder, args.iters)
+    if not cfg.vc or compare_vc:
+        cfg_novc = resolve_config(preset, **dict(over, vc=False))
+        results["no view consistency"] = time_iterations(V, F, cfg_novc, encoder, iters)
         _print("no view consistency", results["no view consistency"])
     if len(results) == 2:
         a, b = results["all losses"]["total"], results["no view consistency"]["total"]
