@@ -23,10 +23,11 @@ QUICKSTART = [
     ("md", "# mideform quickstart\n\nLoad a mesh, preview it, deform it towards a text prompt, look at the "
            "renders and the loss curve, and write the result."),
     ("code", SETUP),
-    ("md", "## A mesh\nAny OBJ/PLY/OFF works (`mideform.geometry.mesh.load_mesh`); here a procedural sphere, written to disk."),
+    ("md", "## A mesh\nAny OBJ/PLY/OFF works (`mideform.geometry.load_mesh`); here a procedural sphere, written to disk."),
     ("code", '''from mideform.geometry.shapes import icosphere
-from mideform.geometry.mesh import write_obj, load_mesh
-from mideform.cli import inspect_mesh, render_previews
+from mideform.geometry import write_obj, load_mesh
+from mideform.geometry.inspection import inspect_mesh
+from mideform.render.previews import render_previews
 V, F = icosphere(2 if TINY else 3)
 (OUT / "quickstart").mkdir(parents=True, exist_ok=True)
 write_obj(OUT / "quickstart" / "sphere.obj", V, F)
@@ -81,14 +82,15 @@ for prompt in ["a giraffe", "a 3D render of a tall twisted box", "a " + "very " 
     ("md", "## α: how far the shape may move\nLarger α keeps the Jacobians closer to the source's; we measure the mean vertex displacement."),
     ("code", '''import numpy as np
 from mideform.run import deform
-from mideform.geometry.mesh import load_mesh
+from mideform.geometry import load_mesh
 from mideform.geometry.shapes import icosphere
 V, F = icosphere(2)
 moved = {}
 for alpha in (0.05, 0.5, 5.0):
     out = OUT / "alpha" / f"alpha_{alpha}"
+    print(f"alpha {alpha}:")
     deform((V, F), "a tall cone", "a sphere", out, preset=PRESET, encoder=enc, alpha=alpha, resume=True,
-           progress=False, images=False)
+           progress=not TINY, images=False)
     moved[alpha] = float(np.linalg.norm(load_mesh(out / "result.obj").V - V, axis=1).mean())
 print(moved)'''),
 ]
@@ -97,15 +99,20 @@ ABLATIONS = [
     ("md", "# Ablations: Jacobians vs vertices, with and without view consistency\n\nThe paper's Table 1 on a "
            "small set, through `mideform sweep`: self-intersections, distortion and CLIP R-precision per variant."),
     ("code", SETUP),
-    ("code", '''import yaml
-from mideform.geometry.mesh import write_obj
-from mideform.geometry.shapes import icosphere, attributed_shape
+    ("code", '''import sys
+import yaml
+import mideform
+from mideform.geometry import write_obj
+from mideform.geometry.shapes import icosphere
+sys.path.insert(0, str(Path(mideform.__file__).resolve().parents[1]))  # the repository root, for training/
+from training.families import attributed_shape
 import numpy as np
 folder = OUT / "ablations"
 folder.mkdir(parents=True, exist_ok=True)
 write_obj(folder / "sphere.obj", *icosphere(2 if TINY else 3))
 write_obj(folder / "capsule.obj", *attributed_shape("capsule", rng=np.random.default_rng(0), subdivisions=2 if TINY else 3))
-opts = {"preset": PRESET, "encoder": ENCODER}
+# 6 runs: 100 iterations each at full settings (the demo preset's 200 would take about 15 minutes)
+opts = {"preset": PRESET, "encoder": ENCODER} if TINY else {"preset": PRESET, "encoder": ENCODER, "iters": 100}
 rows = []
 for mesh, prompt in (("sphere.obj", "a cube"), ("capsule.obj", "a tall cone")):
     for variant in ({}, {"param": "vertices"}, {"vc": False}):
@@ -113,7 +120,7 @@ for mesh, prompt in (("sphere.obj", "a cube"), ("capsule.obj", "a tall cone")):
 (folder / "manifest.yaml").write_text(yaml.safe_dump(rows))
 print(len(rows), "rows")'''),
     ("code", '''from mideform.evaluate.sweep import sweep
-result = sweep(folder / "manifest.yaml", folder / "sweep", eval_encoder=ENCODER, log=lambda m: None)
+result = sweep(folder / "manifest.yaml", folder / "sweep", eval_encoder=ENCODER, log=print)  # a line per row
 print((folder / "sweep" / "variants.md").read_text())'''),
     ("code", '''from IPython.display import Image, display
 display(Image(filename=str(folder / "sweep" / "plots" / "variants.png")))'''),
