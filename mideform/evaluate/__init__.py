@@ -1,1 +1,1 @@
-"""evaluate"""
+"""Evaluation: mesh metrics, CLIP R-precision, sweeps over manifests, and the stage benchmark."""

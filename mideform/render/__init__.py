@@ -1,1 +1,1 @@
-"""render"""
+"""Rendering with Mitsuba 3: the renderer and its autograd op, scenes, cameras, backgrounds, colour, previews."""

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ...guidance.losses import LOSS_NAMES
+
 __all__ = ["METRIC_COLUMNS"]
 
 METRIC_COLUMNS = ("self_intersection_faces_%", "intersecting_pairs_per_face", "flipped_faces", "conformal_mean",
@@ -85,7 +87,7 @@ def _plots(results, variants, out: Path) -> None:
             continue
         rows = [json.loads(line) for line in log_path.read_text().splitlines() if line.strip()]
         fig, ax = plt.subplots(figsize=(5, 3))
-        for key in ("clip", "delta_clip", "identity", "view_consistency", "total"):
+        for key in (*LOSS_NAMES, "total"):
             pts = [(x["iter"], x[key]) for x in rows if key in x]
             if pts:
                 ax.plot(*zip(*pts), label=key)

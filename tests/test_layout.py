@@ -1,0 +1,63 @@
+"""The package's layout is the pipeline: no module imports from a stage after its own, and there
+are no import cycles between stages."""
+import ast
+from pathlib import Path
+
+PACKAGE = Path(__file__).parents[1] / "mideform"
+# stages in the order data flows; a module may import from its own stage and earlier ones
+ORDER = ["atomic", "geometry", "render", "guidance", "config", "optimize", "outputs", "figures", "run", "evaluate",
+         "cli"]
+
+
+def stage_of(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 and parts[0] == "mideform" and parts[1] in ORDER else None
+
+
+def module_name(path: Path) -> str:
+    return ".".join(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+
+
+def imports(source: str, module: str) -> set[str]:
+    """Absolute names of the mideform modules that ``source`` (the text of ``module``) imports."""
+    pkg = module.removesuffix(".__init__") if module.endswith(".__init__") else module.rsplit(".", 1)[0]
+    found = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
+                name = ".".join(base + ([node.module] if node.module else []))
+            else:
+                name = node.module or ""
+            found.add(name)
+            found.update(f"{name}.{a.name}" for a in node.names)
+        elif isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+    return {n for n in found if n.startswith("mideform")}
+
+
+def test_every_stage_imports_only_itself_and_earlier_stages():
+    wrong = []
+    for path in PACKAGE.rglob("*.py"):
+        own = stage_of(module_name(path))
+        if own is None:
+            continue
+        for name in imports(path.read_text(), module_name(path)):
+            other = stage_of(name)
+            if other is not None and ORDER.index(other) > ORDER.index(own):
+                wrong.append(f"{path.relative_to(PACKAGE)} ({own}) imports {name} ({other})")
+    assert not wrong, "\n".join(sorted(wrong))
+
+
+def test_every_module_is_in_a_stage():
+    loose = [p.name for p in PACKAGE.glob("*.py") if p.stem not in ORDER and p.stem != "__init__"]
+    dirs = [p.name for p in PACKAGE.iterdir() if p.is_dir() and (p / "__init__.py").is_file()
+            and p.name not in ORDER and p.name != "weights"]
+    assert not loose and not dirs, (loose, dirs)
+
+
+def test_the_check_sees_a_backwards_import():
+    """The layering check itself: a geometry module importing the renderer is caught."""
+    found = imports("from ..render.renderer import Renderer\nfrom . import poisson\n", "mideform.geometry.probe")
+    assert {"mideform.render.renderer", "mideform.geometry.poisson"} <= found
+    assert ORDER.index(stage_of("mideform.render.renderer")) > ORDER.index("geometry")
