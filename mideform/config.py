@@ -81,6 +81,8 @@ class DeformConfig:
                                                    "2: 20°", low=0, low_open=True)
     flip_views: float = option(0.0, "share of views from below, turned upside down so that the underside is seen as "
                                     "a top (0: the reference's, all from above)", low=0, high=1)
+    light_spread: float = option(30.0, "largest angle in degrees between a view's light and its view direction",
+                                 low=0, high=90)
     param: str = option("jacobians", "what is optimised: per-face Jacobians, or per-vertex offsets (the paper's "
                                      "ablation)", choices=("jacobians", "vertices"))
     vc: bool = option(True, "the view-consistency loss (--no-vc: the paper's ablation)")

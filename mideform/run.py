@@ -98,7 +98,9 @@ def _prepare_out(out: Path, identity: dict, resume: bool) -> bool:
             raise RunError(f"{run_file} is unreadable; choose another --out") from None
         if not resume:
             raise RunError(f"--out {out} holds another run; pass --resume to continue it or choose another --out")
-        ours_cfg, theirs_cfg = identity["config"], theirs.get("config", {})
+        ours_cfg = identity["config"]
+        # a setting added since that run was made counts as its declared default there
+        theirs_cfg = dict(DeformConfig().to_dict(), **theirs.get("config", {}))
         diff = sorted(k for k in set(ours_cfg) | set(theirs_cfg) if ours_cfg.get(k) != theirs_cfg.get(k))
         if theirs.get("mesh") != identity["mesh"]:
             diff.insert(0, "mesh")

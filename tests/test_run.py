@@ -11,7 +11,7 @@ import pytest
 from mideform.cli import main
 from mideform.geometry import load_mesh, write_obj
 from mideform.optimize.deformation import Deformation
-from mideform.run import deform
+from mideform.run import RunError, deform
 from mideform.geometry.shapes import icosphere
 
 TINY = dict(preset="tiny", progress=False)
@@ -312,3 +312,30 @@ def test_framed_cameras_fill_the_view_and_bad_camera_mode_is_refused(tmp_path, m
     assert seen[0].fov == expected.fov and seen[0].distance == pytest.approx(expected.distance, rel=1e-5)
     reference = iteration_views(resolve_config("tiny", prompt="a cube"), 0, 1.0).cameras[0]
     assert abs(reference.distance - expected.distance) > 1e-2  # the other mode would have been told apart
+
+
+def test_light_spread_bounds_the_angle_between_light_and_view():
+    from mideform.config import DeformConfig
+    from mideform.optimize.views import iteration_views
+
+    def angles(spread):
+        cams = iteration_views(DeformConfig(views=200, light_spread=spread), 0, 1.0).cameras
+        return [np.degrees(np.arccos(np.clip(np.dot(c.light_dir, -c.origin / np.linalg.norm(c.origin)), -1, 1)))
+                for c in cams]
+
+    assert max(angles(0.0)) < 1e-3  # the light along the view
+    wide = angles(60.0)
+    assert max(wide) <= 60.0 + 1e-6 and max(wide) > 45.0 and max(angles(30.0)) <= 30.0 + 1e-6
+
+
+def test_a_run_made_before_a_setting_existed_resumes(tmp_path, mesh_with_unreferenced):
+    out = tmp_path / "old"
+    deform(mesh_with_unreferenced, "a cube", None, out, images=False, **TINY)
+    run_file = out / "config.json"
+    made = json.loads(run_file.read_text())
+    del made["config"]["light_spread"]  # as written by a version without the setting
+    run_file.write_text(json.dumps(made))
+    again = deform(mesh_with_unreferenced, "a cube", None, out, images=False, resume=True, **TINY)
+    assert again["iterations_done"] == 4
+    with pytest.raises(RunError, match="light_spread"):  # a real difference is still refused
+        deform(mesh_with_unreferenced, "a cube", None, out, images=False, resume=True, light_spread=10.0, **TINY)
