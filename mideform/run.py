@@ -152,6 +152,7 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
 
     if isinstance(encoder, str):  # a spec, like --encoder; else an Encoder object (or None)
         settings["encoder"], encoder = encoder, None
+    explicit_encoder = settings.get("encoder") is not None
     cfg = resolve_config(preset, config_file, prompt=prompt, base_prompt=base_prompt, **settings)
     if not isinstance(cfg.prompt, str) or not cfg.prompt.strip():
         raise EncoderError("empty prompt: give --prompt with a text description of the target shape")
@@ -164,7 +165,9 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         label = str(Path(mesh).resolve())
     identity = _identity(cfg, label)
     do_resume = _prepare_out(out, identity, resume)
-    if encoder is None and cfg.encoder == "auto":
+    if encoder is None and cfg.encoder == "auto" and cfg.preset == "paper" and not explicit_encoder:
+        encoder = _paper_encoder()
+    elif encoder is None and cfg.encoder == "auto":
         encoder, note = auto_encoder()
         if note:
             print(f"mideform: {note}", file=sys.stderr)
@@ -197,6 +200,17 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         raise Interrupted(run.done, out) from None
     _save_checkpoint(run)
     return _finish(run, images)
+
+
+def _paper_encoder():
+    """CLIP ViT-B/32 for ``--preset paper``: the paper means real CLIP, so no quiet fallback."""
+    from .guidance.encoders import EncoderError, load_encoder
+
+    try:
+        return load_encoder("ViT-B-32:openai")
+    except EncoderError as exc:
+        raise EncoderError(f"--preset paper runs with CLIP ViT-B/32 and {exc}; or choose another model with "
+                           "--encoder (e.g. --encoder bundled)") from None
 
 
 def _loop(run: _Run, log_path: Path, progress: bool) -> None:

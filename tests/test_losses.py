@@ -39,12 +39,16 @@ def test_delta_clip_loss_direction():
         assert x.grad.norm() <= 1.0 / DELTA_EPS
 
 
-def test_identity_loss():
+def test_identity_loss_is_the_mean_over_all_nine_entries_of_every_face():
     J0 = torch.eye(3).expand(4, 3, 3)
     assert identity_loss(J0.clone(), J0).item() == 0.0
     J = J0.clone()
     J[0, 0, 0] += 2.0
-    assert identity_loss(J, J0).item() == pytest.approx(4.0 / 4)
+    assert identity_loss(J, J0).item() == pytest.approx(4.0 / (9 * 4))  # the reference's ((J - I)**2).mean()
+    # towards the identity, the source's rank-2 Jacobians I - nn^T cost 1/9 per face (the normal column)
+    n = torch.tensor([0.0, 0.0, 1.0])
+    tangent = (torch.eye(3) - torch.outer(n, n)).expand(4, 3, 3)
+    assert identity_loss(tangent, torch.eye(3)).item() == pytest.approx(1.0 / 9)
 
 
 def test_close_view_pairs_wraps_azimuth():
@@ -52,6 +56,13 @@ def test_close_view_pairs_wraps_azimuth():
     assert (0, 1) in pairs  # 355° and 10° are 15° apart
     assert (0, 2) not in pairs and (1, 2) not in pairs
     assert (0, 3) not in pairs  # elevation differs by 50°
+
+
+def test_close_view_pairs_use_the_references_thresholds():
+    # |Δazimuth| < 20° and |Δelevation| < 30°, both strict, as in the reference
+    assert close_view_pairs([0, 0], [0, 19.9]) == [(0, 1)]
+    assert close_view_pairs([0, 0], [0, 20.0]) == [] and close_view_pairs([0, 0], [0, 30.0]) == []
+    assert close_view_pairs([0, 29.9], [0, 0]) == [(0, 1)] and close_view_pairs([0, 30.0], [0, 0]) == []
 
 
 def test_sample_tokens_hits_token_centres():

@@ -339,3 +339,27 @@ def test_a_run_made_before_a_setting_existed_resumes(tmp_path, mesh_with_unrefer
     assert again["iterations_done"] == 4
     with pytest.raises(RunError, match="light_spread"):  # a real difference is still refused
         deform(mesh_with_unreferenced, "a cube", None, out, images=False, resume=True, light_spread=10.0, **TINY)
+
+
+def test_paper_preset_without_clip_weights_is_refused_unless_an_encoder_is_given(capsys, tmp_path,
+                                                                                 mesh_with_unreferenced, monkeypatch):
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "no_cache"))
+    monkeypatch.delenv("MIDEFORM_ALLOW_DOWNLOAD", raising=False)
+    code = main(["deform", str(mesh_with_unreferenced), "--prompt", "a cube", "--preset", "paper",
+                 "--out", str(tmp_path / "p"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "--preset paper runs with CLIP ViT-B/32" in err and "--encoder" in err
+    assert not (tmp_path / "p").exists()
+    # with an encoder named, the paper's settings run (here 1 iteration of them with the tiny model)
+    s = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "q", preset="paper", encoder="tiny", iters=1,
+               views=2, res=32, spp=1, images=False, progress=False)
+    assert s["iterations_done"] == 1
+
+
+def test_identity_target_identity_starts_at_the_normal_columns_cost(tmp_path, mesh_with_unreferenced):
+    deform(mesh_with_unreferenced, "a cube", None, tmp_path / "i", images=False, identity_target="identity", **TINY)
+    rows = [json.loads(line) for line in (tmp_path / "i" / "log.jsonl").read_text().splitlines()]
+    # J0 = I - nn^T per face: (J0 - I)^2 averaged over the 9 entries is 1/9 on every face
+    assert rows[0]["identity"] == pytest.approx(1 / 9, rel=1e-4)

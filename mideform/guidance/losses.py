@@ -30,7 +30,7 @@ class LossTerm:
 LOSS_TERMS = (
     LossTerm("clip", "w_clip", "CLIP: −cosine of the views to the prompt"),
     LossTerm("delta_clip", "w_delta", "directional CLIP: −cosine of the image change to the text change"),
-    LossTerm("identity", "alpha", "identity regulariser ‖J − J₀‖²"),
+    LossTerm("identity", "alpha", "identity regulariser: mean over the 9·m entries of (J − target)²"),
     LossTerm("view_consistency", "beta", "view consistency of patch features across close views"),
 )
 LOSS_NAMES = tuple(term.name for term in LOSS_TERMS)
@@ -67,21 +67,26 @@ def delta_clip_loss(image_emb, source_emb, text_emb, base_text_emb, eps: float =
     return -cos.mean()
 
 
-def identity_loss(J: torch.Tensor, J0: torch.Tensor) -> torch.Tensor:
-    """mean over faces of ‖J − J₀‖²_F. J, J0 : (m,3,3) -> scalar (0 at the start)."""
-    return (J - J0).square().sum(dim=(1, 2)).mean()
+def identity_loss(J: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean over all 9·m entries of (J − target)², as the reference's ``((J − I)**2).mean()``.
+
+    J : (m,3,3); target : (m,3,3) or (3,3) (broadcast), J₀ = G V₀ or the identity -> scalar.
+    """
+    return (J - target).square().mean()
 
 
-def close_view_pairs(elevations, azimuths, max_elev: float = 30.0, max_azim: float = 45.0) -> list[tuple[int, int]]:
-    """Pairs (i<j) of views close in elevation and azimuth (azimuth difference wraps at 360°).
+def close_view_pairs(elevations, azimuths, max_elev: float = 30.0, max_azim: float = 20.0) -> list[tuple[int, int]]:
+    """Pairs (i<j) of views with |Δelevation| < max_elev and |Δazimuth| < max_azim, in degrees.
 
+    The reference's thresholds (30°, 20°). The azimuth difference wraps at 360° (350° and 5° are
+    15° apart); the reference compares raw azimuths, which misses such pairs.
     elevations, azimuths : (k,) degrees. Returns a list of index pairs.
     """
     el = np.asarray(elevations, dtype=np.float64)
     az = np.asarray(azimuths, dtype=np.float64)
     d_az = np.abs((az[:, None] - az[None, :] + 180.0) % 360.0 - 180.0)
     d_el = np.abs(el[:, None] - el[None, :])
-    i, j = np.nonzero(np.triu((d_az <= max_azim) & (d_el <= max_elev), k=1))
+    i, j = np.nonzero(np.triu((d_az < max_azim) & (d_el < max_elev), k=1))
     return list(zip(i.tolist(), j.tolist()))
 
 

@@ -92,6 +92,8 @@ class Deformation:
         self.lr = cfg.lr
         self.rollbacks = 0
         self._render_times = {}  # render_views' own measurement of its backward pass
+        source = self.param.source_jacobians
+        self._identity_target = source if cfg.identity_target == "source" else torch.eye(3, dtype=source.dtype)
 
     def vertices(self) -> torch.Tensor:
         """Current vertices (n,3), differentiable in the parameter."""
@@ -124,7 +126,7 @@ class Deformation:
             with torch.no_grad():
                 src_emb = enc.encode_image(linear_to_srgb(srcs.permute(0, 3, 1, 2)))
             losses["delta_clip"] = delta_clip_loss(emb, src_emb, self.text_emb, self.base_emb)
-        losses["identity"] = identity_loss(self.param.jacobians(V), self.param.source_jacobians)
+        losses["identity"] = identity_loss(self.param.jacobians(V), self._identity_target)
         timer.lap("encoder_fwd")
         if sel:
             tokens = enc.patch_tokens(xin[sel], cfg.vc_stride) if tokens is None else tokens[sel]
