@@ -33,6 +33,7 @@ __all__ = ["deform", "RunError", "Interrupted", "load_input"]
 CHECKPOINT = "checkpoint.pt"
 RUN_FILE = "config.json"
 FIGURE_SNAPSHOTS = 6  # the last N snapshots go into the figures
+BEST = ("clip", "total")  # best_<name>.obj: the vertices with the lowest such loss, as the reference keeps
 
 
 class RunError(ValueError):
@@ -65,6 +66,7 @@ class _Run:
     """What the loop and the outputs share: the folder, the mesh and its frame, the state, the log.
 
     snapshots : [(iterations done, (n,3) vertices in the unit frame)], kept in memory for the figures.
+    best : {loss name: {"loss": float, "iteration": int, "V": (n,3) float32 tensor, unit frame}}.
     """
 
     out: Path
@@ -75,6 +77,7 @@ class _Run:
     encoder: object
     rows: list = field(default_factory=list)
     snapshots: list = field(default_factory=list)
+    best: dict = field(default_factory=dict)
     done: int = 0
     wall: float = 0.0
 
@@ -187,6 +190,7 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         ckpt = torch.load(out / CHECKPOINT, weights_only=True)
         run.deformation.load_state_dict(ckpt["state"])
         run.done, run.wall = int(ckpt["iterations_done"]), float(ckpt["wall_s"])
+        run.best = ckpt.get("best", {})
         run.snapshots = _read_snapshots(run)
     write_json(out / RUN_FILE, identity)
     log_path = out / "log.jsonl"
@@ -227,6 +231,7 @@ def _loop(run: _Run, log_path: Path, progress: bool) -> None:
                 log.write(json.dumps(row) + "\n")
                 log.flush()
                 run.rows.append(row)
+                _keep_best(run, step)
                 run.done = t + 1
                 run.wall = wall_before + time.perf_counter() - t_begin
                 if step.rolled_back:
@@ -242,10 +247,20 @@ def _loop(run: _Run, log_path: Path, progress: bool) -> None:
         run.wall = wall_before + time.perf_counter() - t_begin
 
 
+def _keep_best(run: _Run, step) -> None:
+    """Remember the vertices of the lowest finite clip and total losses so far."""
+    for name in BEST:
+        loss = step.losses.get(name)
+        if step.vertices is None or loss is None or not np.isfinite(loss):
+            continue
+        if name not in run.best or loss < run.best[name]["loss"]:
+            run.best[name] = {"loss": float(loss), "iteration": int(step.iteration), "V": step.vertices.clone()}
+
+
 def _save_checkpoint(run: _Run) -> None:
     buf = io.BytesIO()
     torch.save({"format": 1, "iterations_done": run.done, "wall_s": run.wall,
-                "state": run.deformation.state_dict()}, buf)
+                "state": run.deformation.state_dict(), "best": run.best}, buf)
     atomic_write_bytes(run.out / CHECKPOINT, buf.getvalue())
 
 
@@ -284,6 +299,10 @@ def _finish(run: _Run, images: bool, interrupted: bool = False) -> dict:
     V_res = _current_vertices(d)
     V_src = d.V0.double().numpy()
     paths = write_mesh_outputs(run.out, loaded, run.transform, V_src, V_res)
+    for name, best in run.best.items():
+        paths[f"best_{name}"] = run.out / f"best_{name}.obj"
+        V_best = run.transform.invert(best["V"].double().numpy())
+        write_obj(paths[f"best_{name}"], loaded.to_file_order(V_best), loaded.F_file)
     if images:
         for name, img in preview_images(d.renderer, V_res).items():
             save_png(run.out / "renders" / f"result_{name}.png", img)
@@ -302,6 +321,7 @@ def _finish(run: _Run, images: bool, interrupted: bool = False) -> dict:
         "mean_time_per_iteration_s": round(sum(stage_means.values()), 4),
         "mean_time_per_stage_s": {k: round(v, 5) for k, v in stage_means.items()},
         "final_losses": {k: last[k] for k in (*LOSS_NAMES, "total") if k in last},
+        "best": {name: {"iteration": b["iteration"], "loss": b["loss"]} for name, b in run.best.items()},
         "rolled_back_steps": d.rollbacks,
         "encoder": run.encoder.describe(),
         "mesh": {"vertices": int(loaded.n_file_verts), "faces": int(len(loaded.F_file)),

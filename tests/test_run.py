@@ -363,3 +363,18 @@ def test_identity_target_identity_starts_at_the_normal_columns_cost(tmp_path, me
     rows = [json.loads(line) for line in (tmp_path / "i" / "log.jsonl").read_text().splitlines()]
     # J0 = I - nn^T per face: (J0 - I)^2 averaged over the 9 entries is 1/9 on every face
     assert rows[0]["identity"] == pytest.approx(1 / 9, rel=1e-4)
+
+
+def test_best_meshes_are_the_vertices_of_the_lowest_losses(tmp_path, mesh_with_unreferenced):
+    out = tmp_path / "b"
+    s = deform(mesh_with_unreferenced, "a cube", "a sphere", out, images=False, snapshot_every=1, **TINY)
+    rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    src = load_mesh(mesh_with_unreferenced)
+    for name in ("clip", "total"):
+        best = min(range(len(rows)), key=lambda i: rows[i][name])
+        assert s["best"][name] == {"iteration": best, "loss": rows[best][name]}
+        mesh = load_mesh(out / f"best_{name}.obj")
+        np.testing.assert_array_equal(mesh.F_file, src.F_file)  # the input's faces and vertex order
+        # the losses of iteration i are those of the vertices before its update: snapshot i (or the source)
+        before = src.V_file if best == 0 else load_mesh(out / "snapshots" / f"iter_{best:05d}.obj").V_file
+        np.testing.assert_allclose(mesh.V_file, before, atol=1e-5)

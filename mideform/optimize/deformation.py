@@ -40,13 +40,15 @@ STAGES = ("poisson", "render_fwd", "render_bwd", "encoder_fwd", "encoder_bwd", "
 
 @dataclass
 class StepResult:
-    """One iteration: losses (floats), seconds per stage, and whether the step was rolled back."""
+    """One iteration: losses (floats), seconds per stage, whether the step was rolled back, and
+    the vertices (n,3) the losses were computed on (before this iteration's update)."""
 
     iteration: int
     losses: dict
     times: dict
     rolled_back: bool = False
     lr: float = 0.0
+    vertices: torch.Tensor | None = None
 
 
 class _Timer:
@@ -178,7 +180,7 @@ class Deformation:
         timer.charge("poisson", end - t_V)
         param = self.param.parameter
         if not torch.isfinite(param.grad).all():
-            return self._reject(t, values, timer, "gradient")
+            return self._reject(t, values, timer, "gradient", Vd)
         saved = (param.detach().clone(), copy.deepcopy(self.optimizer.state_dict()))
         self.optimizer.step()
         timer.lap("optimizer")
@@ -189,15 +191,15 @@ class Deformation:
             with torch.no_grad():
                 param.copy_(saved[0])
             self.optimizer.load_state_dict(saved[1])
-            return self._reject(t, values, timer, "parameters")
-        return StepResult(t, values, dict(timer.times), False, self.lr_at(t))
+            return self._reject(t, values, timer, "parameters", Vd)
+        return StepResult(t, values, dict(timer.times), False, self.lr_at(t), Vd)
 
-    def _reject(self, t, values, timer, what) -> StepResult:
+    def _reject(self, t, values, timer, what, V=None) -> StepResult:
         """A non-finite step: nothing is applied, the step size is halved."""
         self.rollbacks += 1
         self.lr *= 0.5  # step() gives the optimiser lr_at(t) from the next iteration on
         values = dict(values, rejected=what)
-        return StepResult(t, values, dict(timer.times), True, self.lr_at(t))
+        return StepResult(t, values, dict(timer.times), True, self.lr_at(t), V)
 
     # --- state for checkpoints ---------------------------------------------------------------------
     def state_dict(self) -> dict:
