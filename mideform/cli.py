@@ -44,12 +44,20 @@ def _preset_flag(parser, default="cpu") -> None:
                         help=f"named settings under the flags: {', '.join(PRESETS)} (default: {default})")
 
 
+def _up_flag(parser) -> None:
+    from .config import DeformConfig
+
+    choices = DeformConfig.__dataclass_fields__["up"].metadata["choices"]
+    parser.add_argument("--up", default="+y", choices=choices, help="the mesh's up axis (default: +y)")
+
+
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="mideform", description="Text-guided mesh deformation (TextDeformer) on Mitsuba 3.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     s = sub.add_parser("inspect", help="print a JSON report of a mesh (defects, Poisson round trip)")
     s.add_argument("mesh")
+    _up_flag(s)
 
     s = sub.add_parser("render", help="PNG previews of a mesh from fixed views")
     s.add_argument("mesh")
@@ -57,6 +65,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--views", type=int, help="N views evenly spaced in azimuth (default: front, side, back, top)")
     s.add_argument("--res", type=int, default=256)
     s.add_argument("--spp", type=int, default=16)
+    _up_flag(s)
     s.add_argument("--out", required=True)
 
     s = sub.add_parser("deform", help="deform a mesh towards a text prompt")
@@ -122,15 +131,16 @@ def _dispatch(args) -> int:
     if args.command == "inspect":
         from .geometry.inspection import inspect_mesh
 
-        print(json.dumps(inspect_mesh(args.mesh), indent=2))
+        print(json.dumps(inspect_mesh(args.mesh, up=args.up), indent=2))
         return 0
     if args.command == "render":
         from .render.previews import render_previews
 
         if args.views is not None and args.views < 1:
             raise ConfigError(f"--views {args.views}: must be >= 1")
-        for path in render_previews(args.mesh, args.out, args.scene, args.views, args.res, args.spp):
+        for path in render_previews(args.mesh, args.out, args.scene, args.views, args.res, args.spp, up=args.up):
             print(path)
+        print(f"up axis: {args.up} (shown up in the previews; --up to change)")
         return 0
     if args.command == "deform":
         from .run import deform

@@ -63,6 +63,8 @@ class DeformConfig:
     base_prompt: str | None = option(None, "text describing the source mesh; turns on the directional (ΔCLIP) loss")
     encoder: str = option("auto", "encoder spec: auto (CLIP ViT-B/32 if on this machine, else bundled), ViT-B-32, "
                                   "ViT-B-16:laion2b_s34b_b79k, ViT-B-32:/path.safetensors, bundled, tiny")
+    up: str = option("+y", "the input's up axis; the result is written back in the input's own frame",
+                     choices=("+y", "-y", "+z", "-z", "+x", "-x"))
     iters: int = option(400, "iterations", low=1)
     views: int = option(8, "random views rendered per iteration", low=1)
     res: int = option(224, "render resolution in pixels (renders are resized to the encoder's input)", low=1)

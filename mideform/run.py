@@ -184,7 +184,7 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
     if scene_xml is not None:
         atomic_write_bytes(out / "scene.xml", scene_xml)
         cfg = type(cfg)(**dict(cfg.to_dict(), scene=str(out / "scene.xml")))
-    V_unit, transform = normalize(loaded.V)
+    V_unit, transform = normalize(loaded.V, up=cfg.up)
     run = _Run(out, cfg, loaded, transform, Deformation(V_unit, loaded.F, cfg, encoder), encoder)
     if do_resume:
         ckpt = torch.load(out / CHECKPOINT, weights_only=True)

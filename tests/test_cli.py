@@ -44,7 +44,7 @@ def test_inspect_shoe2_reports_unreferenced_vertices(capsys, shared_meshes):
 
 def test_render_writes_the_four_fixed_views(capsys, sphere_obj, tmp_path):
     code, out, _ = run_cli(capsys, "render", sphere_obj, "--out", tmp_path / "r", "--res", 32, "--spp", 2)
-    assert code == 0
+    assert code == 0 and "up axis: +y" in out
     names = sorted(p.name for p in (tmp_path / "r").glob("*.png"))
     assert names == ["back.png", "front.png", "preview.png", "side.png", "top.png"]
     front = Image.open(tmp_path / "r" / "front.png")

@@ -59,7 +59,7 @@ def _other_value(f):
         v = 0.5 if v == default else v
     else:
         v = "a cube" if f.name in ("prompt", "base_prompt") else "bundled" if f.name == "encoder" else "scene.xml"
-    return v, ["--" + f.name.replace("_", "-"), str(v)]
+    return v, ["--" + f.name.replace("_", "-") + "=" + str(v)]  # '=': a value may start with '-' (--up=-y)
 
 
 @pytest.mark.parametrize("f", FIELDS, ids=lambda f: f.name)

@@ -584,3 +584,28 @@ def test_shoe2_drops_two_vertices(shared_meshes):
     V_unit, t = normalize(m.V)  # coordinates in the thousands
     assert np.ptp(V_unit, axis=0).max() == pytest.approx(2.0)
     np.testing.assert_allclose(t.invert(V_unit), m.V, rtol=1e-12)
+
+
+@pytest.mark.parametrize("up", ["+y", "-y", "+z", "-z", "+x", "-x"])
+def test_normalize_turns_the_up_axis_onto_y_and_back(up):
+    from mideform.geometry.normalization import UP_AXES, up_rotation
+
+    axis = {"x": 0, "y": 1, "z": 2}[up[1]]
+    V = np.random.default_rng(0).normal(size=(50, 3)) * [1.0, 1.0, 1.0]
+    V[:, axis] *= 3.0  # tallest along the up axis
+    V[:, axis] += 5.0 if up[0] == "+" else -5.0
+    V[0, axis] = 40.0 if up[0] == "+" else -40.0  # one point far 'up'
+    U, transform = normalize(V, up=up)
+    assert np.abs(U).max() <= 1.0 + 1e-12
+    assert np.argmax(U[:, 1]) == 0  # the far-up point is the highest in the unit frame
+    R = up_rotation(up)
+    assert np.allclose(R @ np.eye(3)[axis] * (1 if up[0] == "+" else -1), [0, 1, 0])
+    assert np.linalg.det(R) == pytest.approx(1.0)  # a rotation, not a mirror: faces keep their orientation
+    np.testing.assert_allclose(transform.invert(U), V, atol=1e-12)
+    np.testing.assert_allclose(transform.apply(transform.invert(U)), U, atol=1e-12)
+    assert set(UP_AXES) == {"+y", "-y", "+z", "-z", "+x", "-x"}
+
+
+def test_an_unknown_up_axis_is_one_clear_error():
+    with pytest.raises(MeshError, match="up='z': choose one of"):
+        normalize(TETRAHEDRON_V, up="z")

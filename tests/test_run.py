@@ -378,3 +378,23 @@ def test_best_meshes_are_the_vertices_of_the_lowest_losses(tmp_path, mesh_with_u
         # the losses of iteration i are those of the vertices before its update: snapshot i (or the source)
         before = src.V_file if best == 0 else load_mesh(out / "snapshots" / f"iter_{best:05d}.obj").V_file
         np.testing.assert_allclose(mesh.V_file, before, atol=1e-5)
+
+
+def test_a_z_up_mesh_is_deformed_upright_and_written_back_z_up(tmp_path):
+    from mideform.config import DeformConfig
+    from mideform.geometry.inspection import inspect_mesh
+
+    V, F = icosphere(2)
+    V = V * [1.0, 1.0, 3.0] + [0.0, 0.0, 4.0]  # a tall ellipsoid, standing along z
+    path = tmp_path / "z_up.obj"
+    write_obj(path, V, F)
+    assert inspect_mesh(path, up="+z")["height_over_width"] == pytest.approx(3.0, rel=1e-6)
+    assert inspect_mesh(path)["height_over_width"] == pytest.approx(1 / 3, rel=1e-6)  # taken as +y: lying down
+    out = tmp_path / "r"
+    deform(path, "a cube", None, out, images=False, up="+z", **TINY)
+    res = load_mesh(out / "result.obj").V_file
+    ext = res.max(0) - res.min(0)
+    assert ext[2] > 2.5 * max(ext[0], ext[1])  # still standing along z, in the input's frame
+    assert np.abs(res.mean(0) - V.mean(0)).max() < 0.1
+    assert json.loads((out / "config.json").read_text())["config"]["up"] == "+z"
+    assert DeformConfig.__dataclass_fields__["up"].metadata["choices"] == ("+y", "-y", "+z", "-z", "+x", "-x")

@@ -10,10 +10,10 @@ from .poisson import PoissonSolver
 __all__ = ["inspect_mesh"]
 
 
-def inspect_mesh(path) -> dict:
-    """The ``mideform inspect`` report of a mesh file (a dict, printed as JSON)."""
+def inspect_mesh(path, up: str = "+y") -> dict:
+    """The ``mideform inspect`` report of a mesh file (a dict, printed as JSON); up : its up axis."""
     m = load_mesh(path)
-    V, _ = normalize(m.V)
+    V, _ = normalize(m.V, up=up)
     solver = PoissonSolver(V, m.F)
     X = solver.forward_numpy(solver.J0)
     r = m.report
@@ -30,5 +30,13 @@ def inspect_mesh(path) -> dict:
         "triangulated_polygons": r.get("triangulated_polygons", 0),
         "bbox_min": r["bbox_min"],
         "bbox_max": r["bbox_max"],
+        "up": up,
+        "height_over_width": _height_over_width(V),
         "poisson_round_trip_error": float(np.linalg.norm(X - V) / np.linalg.norm(V - V.mean(0))),
     }
+
+
+def _height_over_width(V) -> float:
+    """Extent along +y (up, after normalisation) over the larger horizontal extent."""
+    ext = V.max(0) - V.min(0)
+    return float(ext[1] / max(ext[0], ext[2]))

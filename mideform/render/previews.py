@@ -43,17 +43,18 @@ def preview_images(renderer, V, names=("front", "side", "back", "top"), seed: in
         return {name: to_uint8(renderer.render(V, cam, bg, seed=seed)) for name, cam in cameras.items()}
 
 
-def render_previews(mesh, out, scene=None, views=None, res=256, spp=16) -> list[Path]:
+def render_previews(mesh, out, scene=None, views=None, res=256, spp=16, up: str = "+y") -> list[Path]:
     """PNG previews of a mesh (file path or (V, F)) from fixed views; returns the written paths.
 
     views : None for front, side, back, top; or a number N of views evenly spaced in azimuth.
+    up : the mesh's up axis ("+y", "+z", …), shown up in the previews.
     """
     if isinstance(mesh, (tuple, list)):
         V, F = mesh
     else:
         m = load_mesh(mesh)
         V, F = m.V, m.F
-    V, _ = normalize(V)
+    V, _ = normalize(V, up=up)
     if views is not None and views < 1:
         raise ValueError(f"--views {views}: must be >= 1")
     r = Renderer(V, F, scene=scene, res=res, spp=spp)

@@ -39,7 +39,7 @@ def run_row(row: Row, out: str, eval_encoder: str = "auto", threads: int | None 
         src = load_mesh(row.mesh)
         res = load_mesh(run_dir / "run" / "result.obj")
         m = mesh_metrics(res.V_file, res.F_file, src.V_file)
-        V_unit, _ = normalize(res.V)
+        V_unit, _ = normalize(res.V, up=opts.get("up", "+y"))
         enc = load_encoder(eval_encoder)
         emb = eval_embeddings(V_unit, res.F, enc)
         out_row = dict(base, status="ok", iterations=summary["iterations_done"], wall_time_s=summary["wall_time_s"],
