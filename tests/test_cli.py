@@ -2,6 +2,7 @@
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from PIL import Image
 
@@ -116,3 +117,19 @@ def test_demo_deforms_a_sphere_offline_and_runs_again(capsys, tmp_path, monkeypa
     before = (tmp_path / "demo" / "result.obj").read_bytes()
     code, _, _ = run_cli(capsys, "demo", "--out", tmp_path / "demo", "--iters", "2", "--quiet")
     assert code == 0 and (tmp_path / "demo" / "result.obj").read_bytes() == before
+
+
+def test_inspect_says_whether_parts_move_together(capsys, tmp_path, sphere_obj):
+    V, F = icosphere(1)
+    two = tmp_path / "two.obj"
+    write_obj(two, np.vstack([V, V + [3.0, 0, 0]]), np.vstack([F, F + len(V)]))
+    flat = tmp_path / "flat.obj"
+    write_obj(flat, np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [3, 0, 0], [4, 0, 0], [3, 1, 0]], float), [[0, 1, 2], [3, 4, 5]])
+    reports = {}
+    for name, path in (("one", sphere_obj), ("two", two), ("flat", flat)):
+        code, out, _ = run_cli(capsys, "inspect", path)
+        assert code == 0
+        reports[name] = json.loads(out)
+    assert reports["one"]["parts_move_together"] is None
+    assert reports["two"]["parts_move_together"] is True and reports["two"]["part_fit_condition"] < 100
+    assert reports["flat"]["parts_move_together"] is False

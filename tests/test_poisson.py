@@ -111,3 +111,40 @@ def test_wrong_shape_is_a_clear_error():
     V, F = icosphere(1)
     with pytest.raises(ValueError, match="expected"):
         PoissonSolver(V, F).solve(torch.zeros(3, 3, 3))
+
+
+def _two_parts():
+    """A sphere and a stretched sphere beside it: two parts of one object, a gap between them."""
+    V1, F1 = icosphere(1)
+    V2, F2 = icosphere(1)
+    return np.vstack([V1, V2 * [0.5, 1.0, 0.5] + [2.5, 0.5, 0.0]]), np.vstack([F1, F2 + len(V1)])
+
+
+@pytest.mark.parametrize("S", [np.diag([1.0, 2.0, 1.0]), np.array([[1.0, 0.3, 0.0], [0.0, 1.2, 0.0], [0.1, 0.0, 0.8]])])
+def test_a_global_stretch_of_a_multi_part_mesh_stretches_it_as_one_object(S):
+    V, F = _two_parts()
+    s = PoissonSolver(V, F)
+    assert s.n_components == 2 and s.parts_move_together
+    X = s.forward_numpy(np.einsum("cd,fdk->fck", S, s.J0))
+    expected = V @ S.T
+    np.testing.assert_allclose(X - X.mean(0), expected - expected.mean(0), atol=1e-9)  # S V0 up to one translation
+    gap, gap0 = X[len(X) // 2:].mean(0) - X[: len(X) // 2].mean(0), V[len(V) // 2:].mean(0) - V[: len(V) // 2].mean(0)
+    np.testing.assert_allclose(gap, S @ gap0, atol=1e-9)  # the parts move apart with the stretch
+
+
+def test_multi_part_solve_is_linear_with_an_exact_adjoint():
+    V, F = _two_parts()
+    s = PoissonSolver(V, F)
+    J = torch.tensor(s.J0) + 0.05 * torch.randn(len(F), 3, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    assert torch.autograd.gradcheck(lambda J: s.solve(J), (J.requires_grad_(True),), eps=1e-6, atol=1e-6)
+    np.testing.assert_allclose(s.forward_numpy(s.J0), V, atol=1e-10)  # J0 still gives V0
+
+
+def test_parts_of_a_flat_mesh_keep_their_centroids():
+    # two separate coplanar triangles: no normal direction to fit, so the fit is refused
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [3, 0, 0], [4, 0, 0], [3, 1, 0]], dtype=float)
+    F = np.array([[0, 1, 2], [3, 4, 5]])
+    s = PoissonSolver(V, F)
+    assert s.n_components == 2 and not s.parts_move_together and s.part_fit_condition > 1e6
+    X = s.forward_numpy(np.einsum("cd,fdk->fck", np.diag([2.0, 2.0, 1.0]), s.J0))
+    np.testing.assert_allclose(s._P @ X, s._P @ V, atol=1e-12)

@@ -33,6 +33,10 @@ def inspect_mesh(path, up: str = "+y") -> dict:
         "up": up,
         "height_over_width": _height_over_width(V),
         "poisson_round_trip_error": float(np.linalg.norm(X - V) / np.linalg.norm(V - V.mean(0))),
+        # several parts: a 3×3 map fitted to the Jacobians places them (geometry.poisson), unless
+        # the fit is ill-conditioned (a flat mesh), when each part keeps its centroid
+        "parts_move_together": bool(solver.parts_move_together) if solver.n_components > 1 else None,
+        "part_fit_condition": solver.part_fit_condition,
     }
 
 

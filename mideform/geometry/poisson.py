@@ -5,8 +5,17 @@
 L = Gᵀ M G is singular once per connected component (translations). One vertex per
 component is pinned to zero (its row and column removed), which makes L_ff positive definite
 for every mesh, including ones with several components or isolated vertices. After the solve
-each component is translated so that its vertex centroid equals the source's, so the map
-from J to V is linear, and J₀ = G V₀ returns V₀ exactly.
+each component is translated to a centroid that is linear in J, so the map from J to V is
+linear, and J₀ = G V₀ returns V₀ exactly.
+
+Parts move together: the Jacobians say how each part is shaped, not where it is. So that a
+multi-part mesh (a chair whose legs are separate parts) deforms as one object, a full 3×3 map
+is fitted to all the Jacobians, A = (Σ|f| J_f J₀_fᵀ)(Σ|f| J₀_f J₀_fᵀ)⁻¹ (linear in J, and A = S
+when J = S·J₀), and each part's centroid is placed at c + A (c₀ᵢ − c), c the source's vertex
+centroid: a global stretch of the Jacobians stretches the whole mesh, gaps included. Where the
+fit is ill-conditioned (every face in one plane: no normal direction to fit), condition number
+above ``PART_FIT_MAX_CONDITION``, each part keeps its source centroid instead. A single part
+always keeps its source centroid (A does not move it).
 """
 from __future__ import annotations
 
@@ -18,7 +27,9 @@ from scipy.sparse.csgraph import connected_components
 
 from .jacobians import face_areas, gradient_operator, jacobians
 
-__all__ = ["PoissonSolver"]
+__all__ = ["PoissonSolver", "PART_FIT_MAX_CONDITION"]
+
+PART_FIT_MAX_CONDITION = 100.0  # above it, parts keep their source centroids (see the module docstring)
 
 
 class PoissonSolver:
@@ -78,6 +89,16 @@ class PoissonSolver:
         self._P = (sp.diags(1.0 / counts) @ onehot.T).tocsr()  # (n_components, n)
         self.source_centroids = self._P @ V
         self.J0 = jacobians(self.G, V)
+        # the part fit: centroids c + A(J) (c0_i - c), A = K(J) M3^-1 (module docstring)
+        self.parts_move_together, self.part_fit_condition = False, None
+        if self.n_components > 1:
+            M3 = np.einsum("f,fck,fdk->cd", self.areas, self.J0, self.J0)
+            self.part_fit_condition = float(np.linalg.cond(M3))
+            if self.part_fit_condition <= PART_FIT_MAX_CONDITION:
+                self.parts_move_together = True
+                self._M3_inv = np.linalg.inv(M3)
+                self._c = V.mean(axis=0)
+                self._D = self.source_centroids - self._c  # (n_components, 3)
 
     # --- raw linear algebra (numpy, float64) ---------------------------------------------
     def solve_raw(self, rhs: np.ndarray) -> np.ndarray:
@@ -86,17 +107,33 @@ class PoissonSolver:
         self._factor.solve(np.ascontiguousarray(rhs), out)
         return out
 
+    def part_map(self, J: np.ndarray) -> np.ndarray:
+        """The 3×3 map A fitted to the Jacobians J (m,3,3): A = (Σ|f| J_f J₀_fᵀ)(Σ|f| J₀_f J₀_fᵀ)⁻¹."""
+        return np.einsum("f,fck,fdk->cd", self.areas, J, self.J0) @ self._M3_inv
+
+    def part_centroids(self, J: np.ndarray) -> np.ndarray:
+        """Where each part's vertex centroid goes, (n_components, 3), linear in J (m,3,3)."""
+        if not self.parts_move_together:
+            return self.source_centroids
+        return self._c + self._D @ self.part_map(J).T
+
     def forward_numpy(self, J: np.ndarray) -> np.ndarray:
         """J : (m,3,3) float64 -> V : (n,3) float64 (no autograd)."""
-        X = self.solve_raw((self.rhs_op @ np.asarray(J, dtype=np.float64).reshape(-1)).reshape(-1, 3))
-        X += self._S @ (self.source_centroids - self._P @ X)
+        J = np.asarray(J, dtype=np.float64)
+        X = self.solve_raw((self.rhs_op @ J.reshape(-1)).reshape(-1, 3))
+        X += self._S @ (self.part_centroids(J) - self._P @ X)
         return X
 
     def backward_numpy(self, grad_V: np.ndarray) -> np.ndarray:
         """Adjoint of the linear map J -> V. grad_V : (n,3) -> grad_J : (m,3,3)."""
         # the centring X - S P X is self-adjoint (P = S^T / counts): apply it to the gradient
         g = grad_V - self._S @ (self._P @ grad_V)
-        return (self._rhs_op_T @ self.solve_raw(g).reshape(-1)).reshape(self.n_faces, 3, 3)
+        grad_J = (self._rhs_op_T @ self.solve_raw(g).reshape(-1)).reshape(self.n_faces, 3, 3)
+        if self.parts_move_together:  # through the centroids c + D Aᵀ, A = K M3⁻¹, K = Σ|f| J J₀ᵀ
+            grad_A = (self._S.T @ grad_V).T @ self._D
+            grad_K = grad_A @ self._M3_inv.T
+            grad_J += np.einsum("f,cd,fdk->fck", self.areas, grad_K, self.J0)
+        return grad_J
 
     # --- torch ------------------------------------------------------------------------------
     def solve(self, J: torch.Tensor) -> torch.Tensor:
