@@ -11,8 +11,9 @@ import numpy as np
 
 from .atomic import atomic_write_bytes
 from .geometry import correspondence_colors, write_obj, write_ply
+from .geometry.obj_template import material_files, write_obj_like
 
-__all__ = ["write_json", "write_mesh_outputs"]
+__all__ = ["write_json", "write_mesh_outputs", "write_result_mesh"]
 
 
 def write_json(path, obj) -> None:
@@ -43,7 +44,31 @@ def write_mesh_outputs(out_dir, loaded, transform, V_unit_source, V_unit_result)
     colors = correspondence_colors(V_src)
     paths = {"result": out_dir / "result.obj", "source_ply": out_dir / "source_colors.ply",
              "result_ply": out_dir / "result_colors.ply"}
-    write_obj(paths["result"], V_res, loaded.F_file)
+    write_result_mesh(paths["result"], loaded, V_res)
+    if _is_obj(loaded):  # the materials and textures the input names, so that the result is textured too
+        for f in material_files(loaded.path):
+            try:
+                target = out_dir / f.resolve().relative_to(loaded.path.resolve().parent)
+            except ValueError:  # outside the input's folder: keep its name only
+                target = out_dir / f.name
+            if not target.exists():
+                atomic_write_bytes(target, f.read_bytes())
     write_ply(paths["source_ply"], V_src, loaded.F_file, colors)
     write_ply(paths["result_ply"], V_res, loaded.F_file, colors)
     return paths
+
+
+def _is_obj(loaded) -> bool:
+    return loaded.path.suffix.lower() == ".obj" and loaded.path.is_file()
+
+
+def write_result_mesh(path, loaded, V_file) -> None:
+    """A deformed mesh as the input was: an OBJ input's own text with the new positions and normals
+    (UVs, materials, groups and face indices kept), else a plain OBJ of the triangles.
+
+    loaded : LoadedMesh; V_file : (n_file_verts,3) positions in the input's frame and vertex order.
+    """
+    if _is_obj(loaded):
+        write_obj_like(path, loaded.path, V_file, loaded.F_file)
+    else:
+        write_obj(path, V_file, loaded.F_file)

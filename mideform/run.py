@@ -21,10 +21,10 @@ from . import __version__
 from .atomic import atomic_write_bytes
 from .config import DeformConfig, resolve_config
 from .figures import write_figures
-from .geometry import LoadedMesh, NormalizeTransform, load_mesh, mesh_from_arrays, normalize, write_obj
+from .geometry import LoadedMesh, NormalizeTransform, load_mesh, mesh_from_arrays, normalize
 from .guidance.losses import LOSS_NAMES
 from .optimize.deformation import STAGES, Deformation
-from .outputs import write_json, write_mesh_outputs
+from .outputs import write_json, write_mesh_outputs, write_result_mesh
 from .render.previews import preview_images, save_png
 from .render.scenes import scene_mesh_file
 
@@ -280,7 +280,7 @@ def _snapshot(run: _Run) -> None:
     """snapshots/iter_N.obj in the input's frame; the unit-frame vertices stay in memory."""
     V = _current_vertices(run.deformation)
     run.snapshots.append((run.done, V))
-    write_obj(_snapshot_path(run.out, run.done), run.loaded.to_file_order(run.transform.invert(V)), run.loaded.F_file)
+    write_result_mesh(_snapshot_path(run.out, run.done), run.loaded, run.loaded.to_file_order(run.transform.invert(V)))
 
 
 def _read_snapshots(run: _Run) -> list:
@@ -302,7 +302,7 @@ def _finish(run: _Run, images: bool, interrupted: bool = False) -> dict:
     for name, best in run.best.items():
         paths[f"best_{name}"] = run.out / f"best_{name}.obj"
         V_best = run.transform.invert(best["V"].double().numpy())
-        write_obj(paths[f"best_{name}"], loaded.to_file_order(V_best), loaded.F_file)
+        write_result_mesh(paths[f"best_{name}"], loaded, loaded.to_file_order(V_best))
     if images:
         for name, img in preview_images(d.renderer, V_res).items():
             save_png(run.out / "renders" / f"result_{name}.png", img)

@@ -398,3 +398,57 @@ def test_a_z_up_mesh_is_deformed_upright_and_written_back_z_up(tmp_path):
     assert np.abs(res.mean(0) - V.mean(0)).max() < 0.1
     assert json.loads((out / "config.json").read_text())["config"]["up"] == "+z"
     assert DeformConfig.__dataclass_fields__["up"].metadata["choices"] == ("+y", "-y", "+z", "-z", "+x", "-x")
+
+
+TEXTURED_OBJ = """# a textured box: quads, UVs, normals, negative (relative) indices, a material
+mtllib box.mtl
+o box
+g sides
+usemtl wood
+s 1
+{v}
+vt 0 0
+vt 1 0
+vt 1 1
+vt 0 1
+{vn}
+f -8/-4/-6 -7/-3/-6 -6/-2/-6 -5/-1/-6
+f 5/1/2 8/2/2 7/3/2 6/4/2
+f 1/1/3 5/2/3 6/3/3 2/4/3
+s off
+f 2/1/4 6/2/4 7/3/4 3/4/4
+f 3/1/5 7/2/5 8/3/5 4/4/5
+f 5/1/6 1/2/6 4/3/6 8/4/6
+"""
+
+
+def test_a_textured_obj_comes_out_textured(tmp_path):
+    corners = [(-1, -1, 1), (1, -1, 1), (1, 1, 1), (-1, 1, 1), (-1, -1, -1), (1, -1, -1), (1, 1, -1), (-1, 1, -1)]
+    normals = [(0, 0, 1), (0, 0, -1), (0, -1, 0), (1, 0, 0), (0, 1, 0), (-1, 0, 0)]
+    text = TEXTURED_OBJ.format(v="\n".join(f"v {x} {y} {z}" for x, y, z in corners),
+                               vn="\n".join(f"vn {x} {y} {z}" for x, y, z in normals))
+    folder = tmp_path / "in"
+    (folder / "tex").mkdir(parents=True)
+    (folder / "box.obj").write_text(text)
+    (folder / "box.mtl").write_text("newmtl wood\nKd 1 1 1\nmap_Kd tex/wood.png\n")
+    from PIL import Image
+
+    Image.new("RGB", (4, 4), (150, 90, 40)).save(folder / "tex" / "wood.png")
+    out = tmp_path / "out"
+    deform(folder / "box.obj", "a cube", None, out, images=False, **TINY)
+    result = (out / "result.obj").read_text().splitlines()
+    source = text.splitlines()
+    assert len(result) == len(source)
+    for a, b in zip(source, result):  # every line but positions and normals is the input's
+        if not a.startswith(("v ", "vn ")):
+            assert a == b
+    V = load_mesh(out / "result.obj").V_file
+    assert np.abs(V - np.array(corners)).max() > 1e-4  # the positions are the result's
+    vn = np.array([[float(x) for x in line.split()[1:]] for line in result if line.startswith("vn ")])
+    np.testing.assert_allclose(np.linalg.norm(vn, axis=1), 1.0, atol=1e-6)
+    assert (np.einsum("ij,ij->i", vn, np.array(normals, float)) > 0.9).all()  # still facing their sides
+    assert (out / "box.mtl").read_text() == (folder / "box.mtl").read_text()
+    assert (out / "tex" / "wood.png").read_bytes() == (folder / "tex" / "wood.png").read_bytes()
+    snapshot = (out / "snapshots" / "iter_00004.obj").read_text().splitlines()
+    assert [s for s in snapshot if s.startswith("vt")] == [s for s in source if s.startswith("vt")]
+    assert (out / "best_total.obj").read_text().count("usemtl wood") == 1
