@@ -44,8 +44,8 @@ PRESETS: dict[str, dict] = {
     # CPU default: cheap enough for a laptop (see README for the per-iteration cost)
     "cpu": {},
     # the paper's reference settings (hours on a CPU)
-    "paper": dict(iters=2500, views=25, res=512, spp=8, alpha=0.5, identity_target="identity", vc_stride=8, vc_views=0,
-                  vc_every=1, snapshot_every=250, checkpoint_every=50),
+    "paper": dict(iters=2500, views=25, res=512, spp=8, alpha=0.5, identity_target="identity", aug_loc=True,
+                  vc_stride=8, vc_views=0, vc_every=1, snapshot_every=250, checkpoint_every=50),
     # demo: the bundled encoder on a ~1k-face mesh in a few minutes on 2 cores (README's main job)
     "demo": dict(encoder="bundled", cameras="framed", iters=200, views=6, res=128, spp=4, lr=0.02, lr_decay=0.5, vc_stride=8,
                  vc_views=2, vc_every=2, beta=0.25, flip_views=0.5, snapshot_every=25, checkpoint_every=25),
@@ -75,6 +75,9 @@ class DeformConfig:
                              low=0, high=1)
     w_clip: float = option(1.0, "weight of the CLIP loss", low=0)
     w_delta: float = option(1.0, "weight of the directional (ΔCLIP) loss", low=0)
+    delta_order: str = option("reference", "directional loss: subtract the raw embeddings, then normalise (the "
+                                           "reference's), or normalise each first (mideform before)",
+                              choices=("reference", "normalized"))
     alpha: float = option(4.5, "weight of the identity regulariser, the mean over all 9·m entries of (J − target)² "
                                 "(the reference's definition; its value 0.5 is the paper preset's)", low=0)
     identity_target: str = option("source", "what the identity regulariser pulls J towards: the source's J₀ = G V₀ "
@@ -86,6 +89,8 @@ class DeformConfig:
                                                    "2: 20°", low=0, low_open=True)
     flip_views: float = option(0.0, "share of views from below, turned upside down so that the underside is seen as "
                                     "a top (0: the reference's, all from above)", low=0, high=1)
+    aug_loc: bool = option(False, "the reference's location augmentation: each view moves the model by a random "
+                                  "(x, y, 0) offset of up to floor(2.5·extent / 2), the extent being its half size")
     light_spread: float = option(30.0, "largest angle in degrees between a view's light and its view direction",
                                  low=0, high=90)
     param: str = option("jacobians", "what is optimised: per-face Jacobians, or per-vertex offsets (the paper's "

@@ -46,24 +46,34 @@ def clip_loss(image_emb: torch.Tensor, text_emb: torch.Tensor) -> torch.Tensor:
     return -F.cosine_similarity(image_emb, text_emb.reshape(1, -1), dim=-1).mean()
 
 
-DELTA_EPS = 0.1  # softening of the image direction's norm in delta_clip_loss (unit embeddings)
+DELTA_EPS = 0.1  # softening of the image direction's norm in delta_clip_loss, relative to ‖E(source)‖
 
 
-def delta_clip_loss(image_emb, source_emb, text_emb, base_text_emb, eps: float = DELTA_EPS) -> torch.Tensor:
+def delta_clip_loss(image_emb, source_emb, text_emb, base_text_emb, eps: float = DELTA_EPS,
+                    normalize_first: bool = False) -> torch.Tensor:
     """Directional CLIP loss (StyleGAN-NADA / TextDeformer).
 
-    −mean cos(norm(E(render)) − norm(E(source render)), norm(E(prompt)) − norm(E(base prompt))),
-    with the image direction d's norm softened to sqrt(‖d‖² + eps²). image_emb, source_emb : (b,d)
-    (same cameras), text_emb, base_text_emb : (d,) -> scalar.
+    −mean cos(E(render) − E(source render), E(prompt) − E(base prompt)), as in the reference:
+    the raw embeddings are subtracted, then the differences normalised. The image direction d's
+    norm is softened to sqrt(‖d‖² + (eps·‖E(source)‖)²). image_emb, source_emb : (b,d) (same
+    cameras), text_emb, base_text_emb : (d,) -> scalar. normalize_first : normalise each
+    embedding before subtracting (mideform's earlier order; ``--delta-order normalized``).
 
     At the start (render == source) d is zero. A plain cosine (eps 1e-8 in the reference) then has
     a gradient of order 1/‖d‖: measured 3e5 at the first iteration against ~0.4 later, and Adam,
     whose second moment remembers ~1000 steps, all but stopped after it (every run moved by its
-    first ~30 steps only). Softened, the gradient is at most 1/eps; for ‖d‖ ≫ eps it is the cosine.
+    first ~30 steps only). Softened, the gradient is at most 1/(eps·‖E(source)‖); for ‖d‖ much
+    larger than that it is the cosine. The softening scales with ‖E(source)‖ so that it means the
+    same for raw embeddings (norm ~12 for the bundled model) as for unit ones.
     """
-    d_img = F.normalize(image_emb, dim=-1) - F.normalize(source_emb, dim=-1)
-    d_txt = F.normalize(F.normalize(text_emb.reshape(1, -1), dim=-1) - F.normalize(base_text_emb.reshape(1, -1), dim=-1), dim=-1)
-    cos = (d_img * d_txt).sum(-1) / torch.sqrt(d_img.square().sum(-1) + eps**2)
+    text, base = text_emb.reshape(1, -1), base_text_emb.reshape(1, -1)
+    if normalize_first:
+        image_emb, source_emb = F.normalize(image_emb, dim=-1), F.normalize(source_emb, dim=-1)
+        text, base = F.normalize(text, dim=-1), F.normalize(base, dim=-1)
+    d_img = image_emb - source_emb
+    d_txt = F.normalize(text - base, dim=-1)
+    soft = eps * source_emb.norm(dim=-1)
+    cos = (d_img * d_txt).sum(-1) / torch.sqrt(d_img.square().sum(-1) + soft.square())
     return -cos.mean()
 
 

@@ -127,7 +127,8 @@ class Deformation:
         if use_delta:
             with torch.no_grad():
                 src_emb = enc.encode_image(linear_to_srgb(srcs.permute(0, 3, 1, 2)))
-            losses["delta_clip"] = delta_clip_loss(emb, src_emb, self.text_emb, self.base_emb)
+            losses["delta_clip"] = delta_clip_loss(emb, src_emb, self.text_emb, self.base_emb,
+                                                   normalize_first=cfg.delta_order == "normalized")
         losses["identity"] = identity_loss(self.param.jacobians(V), self._identity_target)
         timer.lap("encoder_fwd")
         if sel:

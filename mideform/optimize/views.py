@@ -16,7 +16,7 @@ from ..render.backgrounds import random_background
 from ..render.cameras import Camera, sample_cameras
 from ..render.renderer import BACKGROUND_SIZE
 
-__all__ = ["Views", "iteration_views", "vc_active"]
+__all__ = ["Views", "iteration_views", "vc_active", "location_limit"]
 
 
 @dataclass(frozen=True)
@@ -38,6 +38,12 @@ class Views:
         return len(self.cameras)
 
 
+def location_limit(extent: float) -> float:
+    """The reference's location augmentation limit: ``dist_min // 2`` with its dist_min 2.5 scaled by
+    the adaptive distance multiplier (here the mesh's half size): 0, 1 or 2 units for most meshes."""
+    return float((2.5 * extent) // 2)
+
+
 def vc_active(cfg: DeformConfig, t: int) -> bool:
     """Whether iteration t has the view-consistency term."""
     return cfg.vc and cfg.beta > 0 and cfg.views >= 2 and t % cfg.vc_every == 0
@@ -47,7 +53,8 @@ def iteration_views(cfg: DeformConfig, t: int, extent: float) -> Views:
     """The views of iteration t of a run with settings ``cfg``; extent : the mesh's half size now."""
     rng = np.random.default_rng([cfg.seed, t])
     cams = sample_cameras(rng, cfg.views, extent=extent, framed=cfg.cameras == "framed",
-                          elev_beta=cfg.elev_beta, flip=cfg.flip_views, light_spread=cfg.light_spread)
+                          elev_beta=cfg.elev_beta, flip=cfg.flip_views, light_spread=cfg.light_spread,
+                          location_limit=location_limit(extent) if cfg.aug_loc else 0.0)
     bgs = tuple(random_background(rng, None, BACKGROUND_SIZE) for _ in cams)
     seeds = tuple(int(x) for x in rng.integers(0, 2**31 - 2, size=len(cams)))
     sel, pairs = _vc_selection(cams, cfg.vc_views, rng) if vc_active(cfg, t) else ((), ())

@@ -104,6 +104,7 @@ def sample_cameras(
     framed: bool = False,
     elev_beta: float = REFERENCE_ELEV_BETA,
     flip: float = 0.0,
+    location_limit: float = 0.0,
 ) -> list[Camera]:
     """Random views as in the TextDeformer reference.
 
@@ -120,6 +121,9 @@ def sample_cameras(
     see a shape's bottom edge-on at best, so it gets little gradient and stays as it was (a sphere
     pulled towards "a cube" keeps a round bottom); encoders know objects the right way up, so the
     view is turned rather than shown from below. 0 (the reference) draws nothing extra from ``rng``.
+    location_limit : the reference's location augmentation: the model moves by a random world-space
+    offset (x, y, 0), each coordinate U(−limit, limit), which here moves camera and target by the
+    opposite offset (the view direction and the light stay). 0 (off) draws nothing from ``rng``.
     """
     cams = []
     for _ in range(n_views):
@@ -134,6 +138,9 @@ def sample_cameras(
         c = Camera(el, az, dist, fov, upside_down=flipped)
         view_dir = -c.origin / np.linalg.norm(c.origin)
         cams.append(replace(c, light_dir=tuple(_light_near(view_dir, rng, light_spread))))
+    if location_limit > 0:  # drawn after the views, so that they are the same views, moved
+        offsets = rng.uniform(-location_limit, location_limit, size=(len(cams), 2))
+        cams = [replace(c, target=(-float(dx), -float(dy), 0.0)) for c, (dx, dy) in zip(cams, offsets)]
     return cams
 
 
