@@ -76,6 +76,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default="out/deform", help="output folder (default: out/deform)")
     s.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     s.add_argument("--no-images", action="store_true", help="skip PNG renders of the result")
+    s.add_argument("--exr", action="store_true", help="also write renders/*.exr: linear radiance, alpha and depth")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
 
     s = sub.add_parser("metrics", help="JSON: self-intersections, flipped/degenerate faces, distortion, Chamfer")
@@ -148,7 +149,8 @@ def _dispatch(args) -> int:
         settings = config_overrides(args)
         prompt, base_prompt = settings.pop("prompt"), settings.pop("base_prompt", None)
         summary = deform(args.mesh, prompt, base_prompt, args.out, preset=args.preset, config_file=args.config,
-                         resume=args.resume, progress=not args.quiet, images=not args.no_images, **settings)
+                         resume=args.resume, progress=not args.quiet, images=not args.no_images, exr=args.exr,
+                         **settings)
         print(json.dumps({k: summary[k] for k in ("iterations_done", "wall_time_s", "final_losses", "outputs")}, indent=2))
         return 0
     if args.command == "metrics":

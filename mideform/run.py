@@ -25,7 +25,7 @@ from .geometry import LoadedMesh, NormalizeTransform, load_mesh, mesh_from_array
 from .guidance.losses import LOSS_NAMES
 from .optimize.deformation import STAGES, Deformation
 from .outputs import write_json, write_mesh_outputs, write_result_mesh
-from .render.previews import preview_images, save_png
+from .render.previews import preview_images, preview_layers, save_exr, save_png
 from .render.scenes import scene_mesh_file
 
 __all__ = ["deform", "RunError", "Interrupted", "load_input"]
@@ -140,7 +140,7 @@ def _write_log(path: Path, rows: list[dict]) -> None:
 # --- the run ------------------------------------------------------------------------------------------
 def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out="out", *, preset: str = "cpu",
            config_file=None, resume: bool = False, progress: bool = True, encoder=None, images: bool = True,
-           **settings) -> dict:
+           exr: bool = False, **settings) -> dict:
     """Deform ``mesh`` towards ``prompt``; write results to ``out``; return the summary dict.
 
     mesh : path of an OBJ/PLY/OFF file or scene XML, or a (V, F) pair of arrays.
@@ -148,6 +148,7 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
     preset : "cpu" (default), "paper", "demo", "tiny"; config_file : JSON/TOML of settings;
     settings : any ``DeformConfig`` field (iters, views, res, alpha, beta, param, vc, seed, …).
     encoder : an encoder spec (as ``--encoder``) or an already loaded Encoder object.
+    images : PNG renders and figures; exr : also ``renders/*.exr``, linear radiance with alpha and depth.
     Mirrors ``mideform deform``; raises MeshError / ConfigError / EncoderError / RunError for bad
     input, ``Interrupted`` after Ctrl-C (outputs and checkpoint written).
     """
@@ -200,10 +201,10 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         _loop(run, log_path, progress)
     except KeyboardInterrupt:
         _save_checkpoint(run)
-        _finish(run, images, interrupted=True)
+        _finish(run, images, exr, interrupted=True)
         raise Interrupted(run.done, out) from None
     _save_checkpoint(run)
-    return _finish(run, images)
+    return _finish(run, images, exr)
 
 
 def _paper_encoder():
@@ -293,7 +294,7 @@ def _read_snapshots(run: _Run) -> list:
     return found
 
 
-def _finish(run: _Run, images: bool, interrupted: bool = False) -> dict:
+def _finish(run: _Run, images: bool, exr: bool = False, interrupted: bool = False) -> dict:
     """The outputs of a run so far: meshes, renders, figures and summary.json; returns the summary."""
     d, cfg, loaded = run.deformation, run.cfg, run.loaded
     V_res = _current_vertices(d)
@@ -310,6 +311,10 @@ def _finish(run: _Run, images: bool, interrupted: bool = False) -> dict:
             save_png(run.out / "renders" / f"source_{name}.png", img)
         snapshots = [V for _, V in run.snapshots][-FIGURE_SNAPSHOTS:]
         write_figures(run.out, V_src, V_res, loaded.F, snapshots, run.rows, res=max(96, min(256, 2 * cfg.res)))
+    if exr:
+        for who, V in (("result", V_res), ("source", d.V0.numpy())):
+            for name, layers in preview_layers(d.renderer, V).items():
+                save_exr(run.out / "renders" / f"{who}_{name}.exr", layers)
     rows = run.rows
     stage_means = {s: float(np.mean([r["times"].get(s, 0.0) for r in rows])) if rows else 0.0 for s in STAGES}
     last = rows[-1] if rows else {}

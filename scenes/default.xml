@@ -50,8 +50,8 @@
 
     <shape type="ply" id="mesh">
         <string name="filename" value="$mesh"/>
-        <bsdf type="diffuse">
+        <bsdf type="twosided"><bsdf type="diffuse">
             <rgb name="reflectance" value="0.5, 0.5, 0.5"/>
-        </bsdf>
+        </bsdf></bsdf>
     </shape>
 </scene>

@@ -32,10 +32,10 @@
     </emitter>
     <shape type="ply" id="mesh">
         <string name="filename" value="$mesh"/>
-        <bsdf type="diffuse">
+        <bsdf type="twosided"><bsdf type="diffuse">
             <texture type="mesh_attribute" name="reflectance">
                 <string name="name" value="vertex_color"/>
             </texture>
-        </bsdf>
+        </bsdf></bsdf>
     </shape>
 </scene>

@@ -32,6 +32,6 @@
     </emitter>
     <shape type="ply" id="mesh">
         <string name="filename" value="$mesh"/>
-        <bsdf type="diffuse"><rgb name="reflectance" value="0.45"/></bsdf>
+        <bsdf type="twosided"><bsdf type="diffuse"><rgb name="reflectance" value="0.45"/></bsdf></bsdf>
     </shape>
 </scene>

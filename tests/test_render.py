@@ -187,3 +187,45 @@ def test_deferred_backward_equals_wrapped_backward(sphere):
     deferred = r.backward(torch.tensor(V, dtype=torch.float32), CAM, W, bg, seed=7)
     assert deferred.abs().max() > 0
     torch.testing.assert_close(deferred, Vt.grad, rtol=1e-4, atol=1e-4 * float(Vt.grad.abs().max()))
+
+
+@pytest.mark.parametrize("scene", ["default.xml", "white.xml", "colored.xml"])
+def test_an_open_sheet_seen_from_behind_is_shaded_like_its_front(scene):
+    """Back faces shade as front faces do (two-sided, as the reference's rasteriser): an open mesh's
+    inside, a fold or a thin sheet's underside is not black."""
+    from mideform.render.scenes import SCENES_DIR
+
+    n = 8
+    xs = np.linspace(-0.8, 0.8, n)
+    V = np.array([[x, y, 0.0] for y in xs for x in xs])  # a flat square facing +z
+    F = np.array([[i * n + j, i * n + j + 1, (i + 1) * n + j] for i in range(n - 1) for j in range(n - 1)]
+                 + [[i * n + j + 1, (i + 1) * n + j + 1, (i + 1) * n + j] for i in range(n - 1) for j in range(n - 1)])
+    r = Renderer(V, F, scene=SCENES_DIR / scene, res=RES, spp=16)
+    bg = np.zeros((64, 128, 3), np.float32)
+    Vt = torch.tensor(V, dtype=torch.float32)
+    front = r.render(Vt, Camera(0.0, 0.0, 3.0, 45.0, light_dir=(0.0, 0.0, -1.0)), bg).mean(-1).numpy()
+    back = r.render(Vt, Camera(0.0, 180.0, 3.0, 45.0, light_dir=(0.0, 0.0, 1.0)), bg).mean(-1).numpy()
+    inside = front > 0.5 * np.median(front[front > 0.01])
+    inside[[0, -1], :] = inside[:, [0, -1]] = False
+    assert inside.sum() > 0.2 * RES * RES  # the sheet fills the middle of the view
+    assert back[inside].min() > 0.5 * np.median(front[inside])  # no dark pixel inside the silhouette
+
+
+def test_a_users_own_environment_map_is_kept_in_every_view(tmp_path, sphere):
+    """Random backgrounds replace the envmap only where the scene asks for them ($background)."""
+    import mitsuba as mi
+
+    from mideform.render.scenes import DEFAULT_SCENE
+
+    env = tmp_path / "sky.exr"
+    mi.Bitmap(np.tile(np.array([0.8, 0.1, 0.1], np.float32), (16, 32, 1))).write(str(env))
+    scene = tmp_path / "mine.xml"
+    scene.write_text(DEFAULT_SCENE.read_text().replace('value="$background"', f'value="{env}"'))
+    random_bg = random_background(np.random.default_rng(0), "noise")
+    corner = lambda img: img[:3, :3].reshape(-1, 3).mean(0).numpy()  # noqa: E731 - background pixels
+    mine = Renderer(*sphere, scene=scene, res=RES, spp=4)
+    img = mine.render(torch.tensor(sphere[0], dtype=torch.float32), CAM, random_bg)
+    np.testing.assert_allclose(corner(img), [0.8, 0.1, 0.1], atol=0.02)  # the user's red sky
+    ours = Renderer(*sphere, res=RES, spp=4)
+    img = ours.render(torch.tensor(sphere[0], dtype=torch.float32), CAM, random_bg)
+    assert np.abs(corner(img) - [0.8, 0.1, 0.1]).max() > 0.1  # the default scene takes the random one

@@ -452,3 +452,42 @@ def test_a_textured_obj_comes_out_textured(tmp_path):
     snapshot = (out / "snapshots" / "iter_00004.obj").read_text().splitlines()
     assert [s for s in snapshot if s.startswith("vt")] == [s for s in source if s.startswith("vt")]
     assert (out / "best_total.obj").read_text().count("usemtl wood") == 1
+
+
+def test_exr_renders_are_linear_with_alpha_and_depth(tmp_path, mesh_with_unreferenced):
+    import OpenEXR
+
+    out = tmp_path / "e"
+    code = main(["deform", str(mesh_with_unreferenced), "--prompt", "a cube", "--preset", "tiny", "--out", str(out),
+                 "--quiet", "--no-images", "--exr"])
+    assert code == 0
+    for who in ("result", "source"):
+        for view in ("front", "side", "back", "top"):
+            assert (out / "renders" / f"{who}_{view}.exr").is_file()
+    with OpenEXR.File(str(out / "renders" / "source_front.exr"), separate_channels=True) as f:
+        ch = {k: np.asarray(v.pixels) for k, v in f.channels().items()}
+    assert {"R", "G", "B", "A", "Z"} <= set(ch) and ch["R"].dtype == np.float32
+    hit = ch["A"] > 0
+    assert 0.1 < hit.mean() < 0.9  # the sphere covers the middle of the view, not the corners
+    assert (ch["Z"][~hit] == 0).all() and (ch["Z"][hit] > 0).all()
+    centre = ch["Z"][16, 16]
+    assert ch["Z"][hit].min() == pytest.approx(centre, rel=0.05)  # the nearest point faces the camera
+    # linear radiance: the preview background 0.8 is stored as 0.8, not as its sRGB value 0.906
+    assert np.median(ch["R"][~hit]) == pytest.approx(0.8, abs=0.02)
+
+
+def test_location_augmentation_moves_the_model_as_the_reference_does():
+    from mideform.config import DeformConfig, resolve_config
+    from mideform.optimize.views import iteration_views, location_limit
+
+    assert resolve_config("paper").aug_loc and not resolve_config("demo").aug_loc
+    assert [location_limit(e) for e in (0.7, 1.0, 1.6, 2.0)] == [0.0, 1.0, 2.0, 2.0]  # 2.5·e // 2
+    plain = iteration_views(DeformConfig(views=100), 0, 1.0).cameras
+    moved = iteration_views(DeformConfig(views=100, aug_loc=True), 0, 1.0).cameras
+    offsets = np.array([c.target for c in moved])
+    assert np.abs(offsets[:, :2]).max() <= 1.0 and np.abs(offsets[:, :2]).max() > 0.9 and (offsets[:, 2] == 0).all()
+    for a, b in zip(plain, moved):  # the same views, moved: direction, distance and light unchanged
+        assert (a.elevation, a.azimuth, a.distance, a.fov, a.light_dir) == (b.elevation, b.azimuth, b.distance, b.fov,
+                                                                           b.light_dir)
+        np.testing.assert_allclose(b.origin - np.asarray(b.target), a.origin, atol=1e-12)
+    assert all(c.target == (0.0, 0.0, 0.0) for c in plain)

@@ -11,13 +11,14 @@ import numpy as np
 import torch
 from PIL import Image
 
-from ..atomic import atomic_write_bytes
+from ..atomic import atomic_write, atomic_write_bytes
 from ..geometry import load_mesh, normalize
 from .cameras import Camera, fixed_cameras, with_key_light
 from .colour import to_uint8
 from .renderer import BACKGROUND_SIZE, Renderer
 
-__all__ = ["save_png", "preview_images", "render_previews", "PREVIEW_BACKGROUND"]
+__all__ = ["save_png", "save_exr", "preview_cameras", "preview_images", "preview_layers", "render_previews",
+           "PREVIEW_BACKGROUND"]
 
 PREVIEW_BACKGROUND = 0.8  # light grey, uniform: previews are for looking, not for the encoder
 
@@ -29,6 +30,38 @@ def save_png(path, img: np.ndarray) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+def save_exr(path, layers: dict) -> None:
+    """Save ``Renderer.render_layers`` output as an OpenEXR file (float32 R, G, B, A and Z for
+    depth), atomically."""
+    import OpenEXR
+
+    rgb = layers["rgb"]
+    channels = {"R": rgb[..., 0], "G": rgb[..., 1], "B": rgb[..., 2], "A": layers["alpha"], "Z": layers["depth"]}
+    channels = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in channels.items()}
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+
+    def write(tmp: str) -> None:
+        with OpenEXR.File(header, channels) as f:
+            f.write(tmp)
+
+    atomic_write(path, write)
+
+
+def preview_cameras(V, names=("front", "side", "back", "top")) -> dict:
+    """{name: Camera}: the fixed views ``names`` framing V (n,3, unit frame)."""
+    V = np.asarray(V, dtype=np.float64)
+    extent = float(np.ptp(V, axis=0).max()) / 2.0
+    return dict(zip(names, fixed_cameras(names, extent=max(extent, 1e-3))))
+
+
+def preview_layers(renderer, V, seed: int = 0, cameras=None) -> dict:
+    """Linear layers (``Renderer.render_layers``) of V (n,3, unit frame) from the preview views on
+    the uniform preview background: {name: layers}."""
+    cameras = cameras or preview_cameras(V)
+    bg = np.full(BACKGROUND_SIZE + (3,), PREVIEW_BACKGROUND, np.float32)
+    return {name: renderer.render_layers(V, cam, bg, seed=seed) for name, cam in cameras.items()}
+
+
 def preview_images(renderer, V, names=("front", "side", "back", "top"), seed: int = 0, cameras=None) -> dict:
     """Renders of V (n,3, unit frame) on a uniform background: {name: (res,res,3) uint8}.
 
@@ -36,8 +69,7 @@ def preview_images(renderer, V, names=("front", "side", "back", "top"), seed: in
     """
     V = torch.as_tensor(np.asarray(V), dtype=torch.float32)
     if cameras is None:
-        extent = float((V.max(0).values - V.min(0).values).max()) / 2.0
-        cameras = dict(zip(names, fixed_cameras(names, extent=max(extent, 1e-3))))
+        cameras = preview_cameras(V.numpy(), names)
     bg = np.full(BACKGROUND_SIZE + (3,), PREVIEW_BACKGROUND, np.float32)
     with torch.no_grad():
         return {name: to_uint8(renderer.render(V, cam, bg, seed=seed)) for name, cam in cameras.items()}

@@ -87,7 +87,9 @@ class Renderer:
             shape.add_attribute("vertex_color", 3, np.asarray(vertex_colors, dtype=np.float32).ravel().tolist())
         self.params = mi.traverse(self.scene)
         self.has_light = "light.to_world" in self.params
-        self.has_background = "background.data" in self.params
+        # random backgrounds only where the scene asks for them (its envmap reads $background): a
+        # user's own environment map, with a file name of its own, is kept in every view
+        self.has_background = "background.data" in self.params and "background" in used
         self.integrator = None
         if integrator is not None:
             spec = {"type": integrator}
@@ -138,6 +140,23 @@ class Renderer:
         self.set_view(camera, background)
         img = self._render(V.float().contiguous(), int(seed))
         return img[..., :3]
+
+    def render_layers(self, V, camera: Camera, background=None, seed: int = 0) -> dict[str, np.ndarray]:
+        """Linear, unclamped layers of one view, for EXR files (no gradients).
+
+        V : (n,3) float array. Returns {"rgb": (res,res,3), "alpha": (res,res), "depth": (res,res)}
+        float32: radiance as rendered; depth the distance along the pixel's camera ray to the mesh
+        (Mitsuba's ``aov`` integrator, one sample per pixel so that edges are not averaged with
+        misses), 0 where the ray misses; alpha 1 where it hits, else 0.
+        """
+        mi = self.mi
+        with torch.no_grad():
+            rgb = self.render(torch.as_tensor(np.asarray(V), dtype=torch.float32), camera, background, seed)
+        if getattr(self, "_depth_integrator", None) is None:
+            self._depth_integrator = mi.load_dict({"type": "aov", "aovs": "dd.y:depth"})
+        depth = np.array(mi.render(self.scene, self.params, integrator=self._depth_integrator, seed=int(seed),
+                                   spp=1))[..., 0].astype(np.float32)
+        return {"rgb": rgb.numpy().astype(np.float32), "alpha": (depth > 0).astype(np.float32), "depth": depth}
 
     def backward(self, V, camera: Camera, grad_image: torch.Tensor, background=None, seed: int = 0) -> torch.Tensor:
         """Vertex gradient of ⟨grad_image, render(V, camera, background, seed)⟩, without a forward pass.
