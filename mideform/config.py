@@ -44,7 +44,7 @@ PRESETS: dict[str, dict] = {
     # CPU default: cheap enough for a laptop (see README for the per-iteration cost)
     "cpu": {},
     # the paper's reference settings (hours on a CPU)
-    "paper": dict(iters=2500, views=25, res=512, spp=8, alpha=0.5, identity_target="identity", aug_loc=True,
+    "paper": dict(iters=2500, views=25, res=512, spp=8, alpha=0.5, identity_target="identity", aug_loc=True, light="cosine",
                   vc_stride=8, vc_views=0, vc_every=1, snapshot_every=250, checkpoint_every=50),
     # demo: the bundled encoder on a ~1k-face mesh in a few minutes on 2 cores (README's main job)
     "demo": dict(encoder="bundled", cameras="framed", iters=200, views=6, res=128, spp=4, lr=0.02, lr_decay=0.5, vc_stride=8,
@@ -91,6 +91,9 @@ class DeformConfig:
                                     "a top (0: the reference's, all from above)", low=0, high=1)
     aug_loc: bool = option(False, "the reference's location augmentation: each view moves the model by a random "
                                   "(x, y, 0) offset of up to floor(2.5·extent / 2), the extent being its half size")
+    light: str = option("cap", "light directions: uniform within --light-spread of the view (cap), or "
+                               "cosine-weighted over the hemisphere around it (cosine, the reference's)",
+                        choices=("cap", "cosine"))
     light_spread: float = option(30.0, "largest angle in degrees between a view's light and its view direction",
                                  low=0, high=90)
     param: str = option("jacobians", "what is optimised: per-face Jacobians, or per-vertex offsets (the paper's "

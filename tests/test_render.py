@@ -229,3 +229,15 @@ def test_a_users_own_environment_map_is_kept_in_every_view(tmp_path, sphere):
     ours = Renderer(*sphere, res=RES, spp=4)
     img = ours.render(torch.tensor(sphere[0], dtype=torch.float32), CAM, random_bg)
     assert np.abs(corner(img) - [0.8, 0.1, 0.1]).max() > 0.1  # the default scene takes the random one
+
+
+def test_cosine_lights_cover_the_hemisphere_as_the_reference():
+    view = lambda c: -c.origin / np.linalg.norm(c.origin)  # noqa: E731
+    cams = sample_cameras(np.random.default_rng(0), 4000, light="cosine")
+    cos = np.array([np.dot(c.light_dir, view(c)) for c in cams])
+    assert cos.min() >= -1e-9 and cos.max() <= 1 + 1e-9  # the hemisphere around the view
+    np.testing.assert_allclose(np.linalg.norm([c.light_dir for c in cams], axis=1), 1.0, atol=1e-9)
+    # cosine-weighted: cos θ = sqrt(U), so cos² θ is uniform: mean 1/2, and E[cos θ] = 2/3
+    assert np.mean(cos**2) == pytest.approx(0.5, abs=0.02) and np.mean(cos) == pytest.approx(2 / 3, abs=0.02)
+    cap = sample_cameras(np.random.default_rng(0), 2000)
+    assert min(np.dot(c.light_dir, view(c)) for c in cap) >= np.cos(np.radians(30)) - 1e-9

@@ -54,7 +54,7 @@ def iteration_views(cfg: DeformConfig, t: int, extent: float) -> Views:
     rng = np.random.default_rng([cfg.seed, t])
     cams = sample_cameras(rng, cfg.views, extent=extent, framed=cfg.cameras == "framed",
                           elev_beta=cfg.elev_beta, flip=cfg.flip_views, light_spread=cfg.light_spread,
-                          location_limit=location_limit(extent) if cfg.aug_loc else 0.0)
+                          location_limit=location_limit(extent) if cfg.aug_loc else 0.0, light=cfg.light)
     bgs = tuple(random_background(rng, None, BACKGROUND_SIZE) for _ in cams)
     seeds = tuple(int(x) for x in rng.integers(0, 2**31 - 2, size=len(cams)))
     sel, pairs = _vc_selection(cams, cfg.vc_views, rng) if vc_active(cfg, t) else ((), ())

@@ -89,6 +89,17 @@ def _light_near(camera_dir: np.ndarray, rng: np.random.Generator, spread_deg: fl
     return cos_t * camera_dir + sin_t * other
 
 
+def _light_cosine(camera_dir: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A light direction cosine-weighted over the hemisphere around ``camera_dir``, as the
+    reference's ``cosine_sample`` around the camera position (its light has no falloff)."""
+    helper = np.array([0.0, 1.0, 0.0]) if abs(camera_dir[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    dx = np.cross(camera_dir, helper)
+    dx /= np.linalg.norm(dx)
+    dy = np.cross(camera_dir, dx)
+    phi, s = 2.0 * np.pi * rng.uniform(), rng.uniform()
+    return np.cos(phi) * np.sqrt(1 - s) * dx + np.sin(phi) * np.sqrt(1 - s) * dy + np.sqrt(s) * camera_dir
+
+
 REFERENCE_ELEV_BETA = 5.0  # the reference's view elevations, Beta(1, 5)·60°: 10° on average
 FRAMED_MARGIN = (0.85, 1.35)  # framed cameras: the shape's half size over the view's half width, about
 
@@ -105,6 +116,7 @@ def sample_cameras(
     elev_beta: float = REFERENCE_ELEV_BETA,
     flip: float = 0.0,
     location_limit: float = 0.0,
+    light: str = "cap",
 ) -> list[Camera]:
     """Random views as in the TextDeformer reference.
 
@@ -124,6 +136,8 @@ def sample_cameras(
     location_limit : the reference's location augmentation: the model moves by a random world-space
     offset (x, y, 0), each coordinate U(−limit, limit), which here moves camera and target by the
     opposite offset (the view direction and the light stay). 0 (off) draws nothing from ``rng``.
+    light : "cap", uniform within ``light_spread`` of the view direction, or "cosine", the
+    reference's cosine-weighted hemisphere around it.
     """
     cams = []
     for _ in range(n_views):
@@ -137,7 +151,8 @@ def sample_cameras(
         el = -el if flipped else el
         c = Camera(el, az, dist, fov, upside_down=flipped)
         view_dir = -c.origin / np.linalg.norm(c.origin)
-        cams.append(replace(c, light_dir=tuple(_light_near(view_dir, rng, light_spread))))
+        d = _light_cosine(view_dir, rng) if light == "cosine" else _light_near(view_dir, rng, light_spread)
+        cams.append(replace(c, light_dir=tuple(d)))
     if location_limit > 0:  # drawn after the views, so that they are the same views, moved
         offsets = rng.uniform(-location_limit, location_limit, size=(len(cams), 2))
         cams = [replace(c, target=(-float(dx), -float(dy), 0.0)) for c, (dx, dy) in zip(cams, offsets)]
