@@ -91,7 +91,7 @@ class DeformConfig:
                                     "a top (0: the reference's, all from above)", low=0, high=1)
     aug_loc: bool = option(False, "the reference's location augmentation: each view moves the model by a random "
                                   "(x, y, 0) offset of up to floor(2.5·extent / 2), the extent being its half size")
-    light: str = option("cap", "light directions: uniform within --light-spread of the view (cap), or "
+    light: str = option("cap", "light directions: uniform within light_spread of the view (cap), or "
                                "cosine-weighted over the hemisphere around it (cosine, the reference's)",
                         choices=("cap", "cosine"))
     light_spread: float = option(30.0, "largest angle in degrees between a view's light and its view direction",
