@@ -12,6 +12,8 @@ import numpy as np
 from .atomic import atomic_write_bytes
 from .geometry import correspondence_colors, write_obj, write_ply
 from .geometry.obj_template import material_files, write_obj_like
+from .geometry.ply import ply_vertex_properties
+from .geometry.writers import write_ply_like
 
 __all__ = ["write_json", "write_mesh_outputs", "write_result_mesh"]
 
@@ -64,11 +66,17 @@ def _is_obj(loaded) -> bool:
 
 def write_result_mesh(path, loaded, V_file) -> None:
     """A deformed mesh as the input was: an OBJ input's own text with the new positions and normals
-    (UVs, materials, groups and face indices kept), else a plain OBJ of the triangles.
+    (UVs, materials, groups and face indices kept), else a plain OBJ of the triangles; for a PLY
+    input, also ``<name>.ply`` beside it with the input's per-vertex properties (colours, UVs; normals
+    recomputed).
 
     loaded : LoadedMesh; V_file : (n_file_verts,3) positions in the input's frame and vertex order.
     """
     if _is_obj(loaded):
         write_obj_like(path, loaded.path, V_file, loaded.F_file)
-    else:
-        write_obj(path, V_file, loaded.F_file)
+        return
+    write_obj(path, V_file, loaded.F_file)
+    if loaded.path.suffix.lower() == ".ply" and loaded.path.is_file():
+        extra = ply_vertex_properties(loaded.path)
+        if extra:
+            write_ply_like(Path(path).with_suffix(".ply"), V_file, loaded.F_file, extra)

@@ -491,3 +491,30 @@ def test_location_augmentation_moves_the_model_as_the_reference_does():
                                                                            b.light_dir)
         np.testing.assert_allclose(b.origin - np.asarray(b.target), a.origin, atol=1e-12)
     assert all(c.target == (0.0, 0.0, 0.0) for c in plain)
+
+
+def test_a_ply_with_colours_and_uvs_keeps_them(tmp_path):
+    V, F = icosphere(2)
+    n = len(V)
+    rgb = (np.arange(n * 3).reshape(n, 3) % 256).astype(np.uint8)
+    uv = np.stack([np.linspace(0, 1, n), np.linspace(1, 0, n)], 1).astype(np.float32)
+    header = "\n".join(["ply", "format ascii 1.0", f"element vertex {n}", "property float x", "property float y",
+                        "property float z", "property float nx", "property float ny", "property float nz",
+                        "property uchar red", "property uchar green", "property uchar blue", "property float s",
+                        "property float t", f"element face {len(F)}", "property list uchar int vertex_indices",
+                        "end_header"])
+    rows = [" ".join(map(str, [*V[i], *V[i], *rgb[i], *uv[i]])) for i in range(n)]
+    faces = [f"3 {a} {b} {c}" for a, b, c in F]
+    (tmp_path / "ball.ply").write_text(header + "\n" + "\n".join(rows + faces) + "\n")
+    out = tmp_path / "o"
+    deform(tmp_path / "ball.ply", "a cube", None, out, images=False, **TINY)
+    from mideform.geometry.ply import ply_vertex_properties
+
+    props = ply_vertex_properties(out / "result.ply")
+    assert list(props) == ["nx", "ny", "nz", "red", "green", "blue", "s", "t"]
+    np.testing.assert_array_equal(np.stack([props[c] for c in ("red", "green", "blue")], 1), rgb)
+    np.testing.assert_allclose(np.stack([props["s"], props["t"]], 1), uv)
+    res = load_mesh(out / "result.ply").V_file
+    np.testing.assert_allclose(res, load_mesh(out / "result.obj").V_file, atol=1e-12)
+    N = np.stack([props[c] for c in ("nx", "ny", "nz")], 1)
+    assert (np.einsum("ij,ij->i", N, res / np.linalg.norm(res, axis=1, keepdims=True)) > 0.9).all()  # recomputed

@@ -257,3 +257,18 @@ def _fan_triangulate(polygons, label: str) -> tuple[np.ndarray, int]:
             [(r[0], r[j], r[j + 1]) for r in polygons for j in range(1, len(r) - 1)], dtype=np.int64
         )
     return F, int((sizes > 3).sum())
+
+
+def ply_vertex_properties(path) -> dict[str, np.ndarray]:
+    """The scalar per-vertex properties of a PLY file other than x, y, z (colours, UVs, normals,
+    anything else), as {name: (n,) array of the file's type}, in the file's order."""
+    path = Path(path)
+    label = str(path)
+    fmt, elements, body = _ply_header(path.read_bytes(), label)
+    reader = _PlyBody(fmt, body, label, elements)
+    for e in elements:
+        columns = reader.element(e)
+        if e.name == "vertex":
+            return {p.name: np.asarray(columns[p.name]).astype(p.type) for p in e.properties
+                    if p.count_type is None and p.name not in ("x", "y", "z")}
+    return {}

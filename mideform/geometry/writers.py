@@ -14,7 +14,7 @@ from ..atomic import atomic_write
 from .errors import MeshError, _as_F, _as_V
 from .obj_off import _captured_output
 
-__all__ = ["write_obj", "write_ply", "correspondence_colors"]
+__all__ = ["write_obj", "write_ply", "write_ply_like", "correspondence_colors"]
 
 
 def correspondence_colors(V_source) -> np.ndarray:
@@ -73,6 +73,47 @@ def write_obj(path, V, F) -> None:
                 pass
         reason = " ".join(captured.text.split())[:120] or "no reason given"
         raise MeshError(f"{path}: libigl could not write it ({reason}): check the disk")
+
+    atomic_write(path, write)
+
+
+def write_ply_like(path, V, F, properties: dict) -> None:
+    """Write a triangle mesh as binary little-endian PLY with extra per-vertex properties, atomically.
+
+    V : (n,3) float array (written as double x, y, z); F : (m,3) int array; properties :
+    {name: (n,) array} written after x, y, z with their own types (``ply.ply_vertex_properties``
+    of an input file: colours, UVs, …). Normals named nx, ny, nz are recomputed for V.
+    """
+    V, F = _checked_for_writing(V, F)
+    properties = dict(properties)
+    if {"nx", "ny", "nz"} <= set(properties):
+        N = igl.per_vertex_normals(V, F) if len(F) else np.zeros_like(V)
+        for axis, name in enumerate(("nx", "ny", "nz")):
+            properties[name] = N[:, axis].astype(properties[name].dtype)
+    names = {"f4": "float", "f8": "double", "u1": "uchar", "i1": "char", "u2": "ushort", "i2": "short",
+             "u4": "uint", "i4": "int"}
+    fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
+    for name, values in properties.items():
+        values = np.asarray(values)
+        if values.shape != (len(V),):
+            raise MeshError(f"vertex property {name!r} has {values.shape}, expected ({len(V)},)")
+        fields.append((name, "<" + values.dtype.str[1:]))
+    vertices = np.empty(len(V), dtype=fields)
+    for axis, name in enumerate("xyz"):
+        vertices[name] = V[:, axis]
+    for name, values in properties.items():
+        vertices[name] = values
+    faces = np.empty(len(F), dtype=[("n", "u1"), ("i", "<i4", (3,))])
+    faces["n"], faces["i"] = 3, F
+    header = ["ply", "format binary_little_endian 1.0", "comment mideform", f"element vertex {len(V)}"]
+    header += [f"property {names[t[1:]]} {name}" for name, t in fields]
+    header += [f"element face {len(F)}", "property list uchar int vertex_indices", "end_header", ""]
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:
+            f.write("\n".join(header).encode("ascii"))
+            f.write(vertices.tobytes())
+            f.write(faces.tobytes())
 
     atomic_write(path, write)
 
