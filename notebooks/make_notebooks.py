@@ -111,8 +111,8 @@ folder = OUT / "ablations"
 folder.mkdir(parents=True, exist_ok=True)
 write_obj(folder / "sphere.obj", *icosphere(2 if TINY else 3))
 write_obj(folder / "capsule.obj", *attributed_shape("capsule", rng=np.random.default_rng(0), subdivisions=2 if TINY else 3))
-# 6 runs: 100 iterations each at full settings (the demo preset's 200 would take about 15 minutes)
-opts = {"preset": PRESET, "encoder": ENCODER} if TINY else {"preset": PRESET, "encoder": ENCODER, "iters": 100}
+# 6 runs of 60 iterations each at full settings: 100 took 10.2 minutes on 2 cores
+opts = {"preset": PRESET, "encoder": ENCODER} if TINY else {"preset": PRESET, "encoder": ENCODER, "iters": 60}
 rows = []
 for mesh, prompt in (("sphere.obj", "a cube"), ("capsule.obj", "a tall cone")):
     for variant in ({}, {"param": "vertices"}, {"vc": False}):
