@@ -132,34 +132,14 @@ def write_ply(path, V, F, colors=None) -> None:
     colors : (n,3) float array in [0, 1], or (n,3) uint8 array, optional
     """
     V, F = _checked_for_writing(V, F)
-    n = len(V)
-    if n >= 2**31:
-        raise MeshError(f"{n} vertices do not fit PLY's int indices")
-    # libigl's writePLY has no per-vertex colours, so the PLY is written here
-    fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
+    if len(V) >= 2**31:
+        raise MeshError(f"{len(V)} vertices do not fit PLY's int indices")
+    # libigl's writePLY has no per-vertex colours, so the PLY is written here (write_ply_like)
+    properties = {}
     if colors is not None:
-        colors = _colors_uint8(colors, n)
-        fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
-    vertices = np.empty(n, dtype=fields)
-    for axis, name in enumerate("xyz"):
-        vertices[name] = V[:, axis]
-    if colors is not None:
-        for channel, name in enumerate(("red", "green", "blue")):
-            vertices[name] = colors[:, channel]
-    faces = np.empty(len(F), dtype=[("n", "u1"), ("i", "<i4", (3,))])
-    faces["n"] = 3
-    faces["i"] = F
-    header = ["ply", "format binary_little_endian 1.0", "comment mideform", f"element vertex {n}"]
-    header += [f"property {'double' if t == '<f8' else 'uchar'} {name}" for name, t in fields]
-    header += [f"element face {len(F)}", "property list uchar int vertex_indices", "end_header", ""]
-
-    def write(tmp: str) -> None:
-        with open(tmp, "wb") as f:
-            f.write("\n".join(header).encode("ascii"))
-            f.write(vertices.tobytes())
-            f.write(faces.tobytes())
-
-    atomic_write(path, write)
+        colors = _colors_uint8(colors, len(V))
+        properties = {name: colors[:, channel] for channel, name in enumerate(("red", "green", "blue"))}
+    write_ply_like(path, V, F, properties)
 
 
 def _colors_uint8(colors, n: int) -> np.ndarray:
