@@ -273,6 +273,11 @@ def _current_vertices(deformation: Deformation) -> np.ndarray:
     return V
 
 
+def _in_input_frame(run: _Run, V: np.ndarray) -> np.ndarray:
+    """(n,3) unit-frame vertices -> (n_file_verts,3) in the input's frame and vertex order."""
+    return run.loaded.to_file_order(run.transform.invert(V))
+
+
 def _snapshot_path(out: Path, done: int) -> Path:
     return out / "snapshots" / f"iter_{done:05d}.obj"
 
@@ -281,7 +286,7 @@ def _snapshot(run: _Run) -> None:
     """snapshots/iter_N.obj in the input's frame; the unit-frame vertices stay in memory."""
     V = _current_vertices(run.deformation)
     run.snapshots.append((run.done, V))
-    write_result_mesh(_snapshot_path(run.out, run.done), run.loaded, run.loaded.to_file_order(run.transform.invert(V)))
+    write_result_mesh(_snapshot_path(run.out, run.done), run.loaded, _in_input_frame(run, V))
 
 
 def _read_snapshots(run: _Run) -> list:
@@ -302,8 +307,7 @@ def _finish(run: _Run, images: bool, exr: bool = False, interrupted: bool = Fals
     paths = write_mesh_outputs(run.out, loaded, run.transform, V_src, V_res)
     for name, best in run.best.items():
         paths[f"best_{name}"] = run.out / f"best_{name}.obj"
-        V_best = run.transform.invert(best["V"].double().numpy())
-        write_result_mesh(paths[f"best_{name}"], loaded, loaded.to_file_order(V_best))
+        write_result_mesh(paths[f"best_{name}"], loaded, _in_input_frame(run, best["V"].double().numpy()))
     if images:
         for name, img in preview_images(d.renderer, V_res).items():
             save_png(run.out / "renders" / f"result_{name}.png", img)

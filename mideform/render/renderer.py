@@ -96,6 +96,7 @@ class Renderer:
             if integrator.endswith("_projective"):
                 spec.update(sppc=self.spp, sppp=self.sppp, sppi=0)
             self.integrator = mi.load_dict(spec)
+        self._depth_integrator = None  # render_layers' aov integrator
         self._key = "mesh.vertex_positions"
         self._channels = self.scene.sensors()[0].film().base_channels_count()  # 4 for an rgba film
 
@@ -152,7 +153,7 @@ class Renderer:
         mi = self.mi
         with torch.no_grad():
             rgb = self.render(torch.as_tensor(np.asarray(V), dtype=torch.float32), camera, background, seed)
-        if getattr(self, "_depth_integrator", None) is None:
+        if self._depth_integrator is None:  # made on first use: most renderers never write EXRs
             self._depth_integrator = mi.load_dict({"type": "aov", "aovs": "dd.y:depth"})
         depth = np.array(mi.render(self.scene, self.params, integrator=self._depth_integrator, seed=int(seed),
                                    spp=1))[..., 0].astype(np.float32)
