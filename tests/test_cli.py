@@ -32,7 +32,7 @@ def test_inspect_reports_counts_and_round_trip(capsys, sphere_obj):
     report = json.loads(out)
     assert report["vertices"] == 162 and report["faces"] == 320 and report["components"] == 1
     assert report["unreferenced_vertices"] == 0 and report["non_manifold_edges"] == 0
-    assert report["poisson_round_trip_error"] < 1e-10
+    assert report["poisson_stretch_error"] < 1e-10
     assert report["bbox_min"] == pytest.approx([-1, -1, -1], abs=1e-6)
 
 
@@ -40,7 +40,7 @@ def test_inspect_shoe2_reports_unreferenced_vertices(capsys, shared_meshes):
     code, out, _ = run_cli(capsys, "inspect", shared_meshes / "shoe2.obj")
     report = json.loads(out)
     assert code == 0 and report["vertices"] == 8466 and report["unreferenced_vertices"] == 2
-    assert report["poisson_round_trip_error"] < 1e-8
+    assert report["poisson_stretch_error"] < 1e-8
 
 
 def test_render_writes_the_four_fixed_views(capsys, sphere_obj, tmp_path):

@@ -1,4 +1,4 @@
-"""Jacobians ↔ Poisson: hand case, round trips, singular-prone meshes, gradients."""
+"""Jacobians ↔ Poisson: hand case, stretches, singular-prone meshes, fixed vertices, gradients."""
 import igl
 import numpy as np
 import pytest
@@ -40,13 +40,21 @@ def test_laplacian_is_gt_m_g():
     np.testing.assert_allclose(np.asarray(Lg), L.toarray(), atol=1e-10)
 
 
-def test_round_trip_sphere():
+def _stretched(s, V, k):
+    """What J = k·J₀ must give: each part stretched k× about its centroid (about the mesh's
+    vertex centroid when the parts move together)."""
+    c = V.mean(0) if s.parts_move_together else s.source_centroids[s.labels]
+    return c + k * (V - c)
+
+
+def test_source_jacobians_give_the_source_exactly_and_a_stretch_stretches():
     V, F = icosphere(3)
     s = PoissonSolver(V, F)
-    assert relative_error(s.forward_numpy(s.J0), V) < 1e-10
+    np.testing.assert_array_equal(s.forward_numpy(s.J0), V)
+    assert relative_error(s.forward_numpy(1.7 * s.J0), _stretched(s, V, 1.7)) < 1e-10
 
 
-def test_round_trip_every_shared_mesh(shared_meshes):
+def test_a_uniform_stretch_of_every_shared_mesh(shared_meshes):
     from mideform.geometry import load_mesh
 
     paths = sorted(shared_meshes.glob("*.obj"))
@@ -54,7 +62,7 @@ def test_round_trip_every_shared_mesh(shared_meshes):
     for path in paths:
         m = load_mesh(path)
         s = PoissonSolver(m.V, m.F)
-        err = relative_error(s.forward_numpy(s.J0), m.V)
+        err = relative_error(s.forward_numpy(2.0 * s.J0), _stretched(s, m.V, 2.0))
         assert err <= 1e-8, f"{path.name}: relative error {err:.2e}"
 
 
@@ -65,9 +73,9 @@ def test_several_components_and_isolated_vertex_not_singular():
     F = np.vstack([F1, F2 + len(V1)])
     s = PoissonSolver(V, F)
     assert s.n_components == 3
-    X = s.forward_numpy(s.J0)
+    X = s.forward_numpy(1.5 * s.J0)
     assert np.isfinite(X).all()
-    np.testing.assert_allclose(X, V, atol=1e-10)  # translations restored per component
+    np.testing.assert_allclose(X, _stretched(s, V, 1.5), atol=1e-10)
 
 
 def test_degenerate_faces_do_not_make_it_singular():
@@ -76,9 +84,9 @@ def test_degenerate_faces_do_not_make_it_singular():
     V = np.vstack([V, V[F[0, 0]]])
     F = np.vstack([F, [[F[0, 0], F[0, 1], len(V) - 1]]])
     s = PoissonSolver(V, F)
-    X = s.forward_numpy(s.J0)
+    X = s.forward_numpy(1.5 * s.J0)
     assert np.isfinite(X).all()
-    assert relative_error(X[:-1], V[:-1]) < 1e-10
+    assert relative_error(X[:-1], _stretched(s, V, 1.5)[:-1]) < 1e-10
 
 
 def test_scaling_jacobians_scales_mesh():
@@ -148,3 +156,42 @@ def test_parts_of_a_flat_mesh_keep_their_centroids():
     assert s.n_components == 2 and not s.parts_move_together and s.part_fit_condition > 1e6
     X = s.forward_numpy(np.einsum("cd,fdk->fck", np.diag([2.0, 2.0, 1.0]), s.J0))
     np.testing.assert_allclose(s._P @ X, s._P @ V, atol=1e-12)
+
+
+def _top_cap(V, height=0.5):
+    return V[:, 1] > height
+
+
+def test_fixed_vertices_hold_and_the_rest_follows_the_jacobians():
+    V, F = icosphere(2)
+    fixed = V[:, 1] < -0.5  # the bottom cap
+    s = PoissonSolver(V, F, fixed=fixed)
+    assert s.pins.size == 0 and not s.centred.any()  # held by the anchors: no pin, no centring
+    X = s.forward_numpy(np.einsum("cd,fdk->fck", np.diag([1.0, 2.0, 1.0]), s.J0))
+    np.testing.assert_array_equal(X[fixed], V[fixed])
+    assert X[~fixed, 1].max() > 1.5  # the top rises: the stretch is carried from the anchored bottom
+
+
+def test_fixed_vertices_leave_the_system_symmetric_positive_definite_and_the_adjoint_exact():
+    V, F = icosphere(1)
+    s = PoissonSolver(V, F, fixed=np.arange(len(V)) < 3)
+    J = torch.tensor(s.J0) + 0.05 * torch.randn(len(F), 3, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    assert torch.autograd.gradcheck(lambda J: s.solve(J), (J.requires_grad_(True),), eps=1e-6, atol=1e-6)
+
+
+def test_fixed_vertices_in_one_part_leave_the_other_part_centred():
+    V, F = _two_parts()
+    fixed = np.zeros(len(V), bool)
+    fixed[0] = True  # one anchor in the first sphere
+    s = PoissonSolver(V, F, fixed=fixed)
+    assert s.centred.tolist() == [False, True] and not s.parts_move_together
+    X = s.forward_numpy(1.5 * s.J0)
+    np.testing.assert_array_equal(X[0], V[0])
+    half = len(V) // 2
+    np.testing.assert_allclose(X[half:].mean(0), V[half:].mean(0), atol=1e-12)  # the free part keeps its centroid
+
+
+def test_fixed_shape_must_match():
+    V, F = icosphere(1)
+    with pytest.raises(ValueError, match="expected"):
+        PoissonSolver(V, F, fixed=np.zeros(3, bool))

@@ -1,4 +1,4 @@
-"""``mideform inspect``: a mesh file's defects and whether the Poisson system reproduces it."""
+"""``mideform inspect``: a mesh file's defects and whether the Poisson system stretches it exactly."""
 from __future__ import annotations
 
 import numpy as np
@@ -15,7 +15,8 @@ def inspect_mesh(path, up: str = "+y") -> dict:
     m = load_mesh(path)
     V, _ = normalize(m.V, up=up)
     solver = PoissonSolver(V, m.F)
-    X = solver.forward_numpy(solver.J0)
+    X = solver.forward_numpy(2.0 * solver.J0)  # J = 2·J₀ must give the mesh stretched 2×
+    expected = V + (V - _stretch_centres(solver, V))
     r = m.report
     return {
         "path": str(path),
@@ -32,12 +33,20 @@ def inspect_mesh(path, up: str = "+y") -> dict:
         "bbox_max": r["bbox_max"],
         "up": up,
         "height_over_width": _height_over_width(V),
-        "poisson_round_trip_error": float(np.linalg.norm(X - V) / np.linalg.norm(V - V.mean(0))),
+        "poisson_stretch_error": float(np.linalg.norm(X - expected) / np.linalg.norm(V - V.mean(0))),
         # several parts: a 3×3 map fitted to the Jacobians places them (geometry.poisson), unless
         # the fit is ill-conditioned (a flat mesh), when each part keeps its centroid
         "parts_move_together": bool(solver.parts_move_together) if solver.n_components > 1 else None,
         "part_fit_condition": solver.part_fit_condition,
     }
+
+
+def _stretch_centres(solver: PoissonSolver, V) -> np.ndarray:
+    """(n,3): the point each vertex is stretched about, its part's centroid, or the mesh's
+    vertex centroid when the parts move together."""
+    if solver.parts_move_together:
+        return np.broadcast_to(V.mean(axis=0), V.shape)
+    return solver.source_centroids[solver.labels]
 
 
 def _height_over_width(V) -> float:

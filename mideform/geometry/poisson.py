@@ -2,11 +2,16 @@
 
     Φ* = argmin_Φ  Σ_f |f| ‖∇_f Φ − J_f‖²   ⇔   (Gᵀ M G) Φ = Gᵀ M J
 
-L = Gᵀ M G is singular once per connected component (translations). One vertex per
-component is pinned to zero (its row and column removed), which makes L_ff positive definite
-for every mesh, including ones with several components or isolated vertices. After the solve
-each component is translated to a centroid that is linear in J, so the map from J to V is
-linear, and J₀ = G V₀ returns V₀ exactly.
+L = Gᵀ M G is singular once per connected component (translations). The system is solved for
+the displacement u = Φ − V₀ from J − J₀, so J₀ = G V₀ returns V₀ exactly. One vertex per
+component is pinned (its row and column replaced by the identity), which makes the matrix
+positive definite for every mesh, including ones with several components or isolated
+vertices. After the solve each component is translated to a centroid that is linear in J, so
+the map from J to V is affine: V(J₀ + s·(J − J₀)) = V₀ + s·(V(J) − V₀).
+
+Fixed vertices (anchors, the outside of a region) are hard constraints: their rows and columns
+are dropped the same way, with u = 0 there, before the one factorisation. A component that
+holds a fixed vertex is held by it, with no pin and no re-centring.
 
 Parts move together: the Jacobians say how each part is shaped, not where it is. So that a
 multi-part mesh (a chair whose legs are separate parts) deforms as one object, a full 3×3 map
@@ -33,22 +38,34 @@ PART_FIT_MAX_CONDITION = 100.0  # above it, parts keep their source centroids (s
 
 
 class PoissonSolver:
-    """A prefactored Poisson system for one source mesh.
+    """A prefactored Poisson system for one source mesh, optionally with vertices held in place.
 
     Parameters
     ----------
     V : (n,3) float array, source vertex positions (define G, M and the centroids kept).
     F : (m,3) int array.
+    fixed : (n,) bool array or None, vertices held at their source positions (anchors, the
+        outside of a region): hard constraints, eliminated from the system before factoring.
+
+    The system is solved for the displacement u = Φ − V₀ from J − J₀: (Gᵀ M G) u = Gᵀ M (J − J₀)
+    with u = 0 on the fixed vertices, whose rows and columns are therefore dropped (replaced by
+    the identity) and whose known value, 0, adds nothing to the right-hand side; the matrix stays
+    symmetric positive definite. A component with a fixed vertex is held by it: no pin, no
+    centring. Each other component has one pinned vertex and is re-centred (module docstring).
 
     Use ``solver.solve(J)`` with J a (m,3,3) torch tensor (any float dtype, any device; the
     solve runs in float64 on the CPU) to get V (n,3) with the dtype/device of J;
-    differentiable, the backward pass reuses the factor.
+    differentiable, the backward pass reuses the factor. J = J₀ gives V₀ exactly.
     """
 
-    def __init__(self, V: np.ndarray, F: np.ndarray):
+    def __init__(self, V: np.ndarray, F: np.ndarray, fixed: np.ndarray | None = None):
         V = np.asarray(V, dtype=np.float64)
         F = np.asarray(F, dtype=np.int64)
+        self.V0 = V
         self.n_verts, self.n_faces = len(V), len(F)
+        self.fixed = np.zeros(self.n_verts, bool) if fixed is None else np.asarray(fixed, bool).copy()
+        if self.fixed.shape != (self.n_verts,):
+            raise ValueError(f"fixed has shape {self.fixed.shape}; expected ({self.n_verts},)")
         self.G = gradient_operator(V, F)
         self.areas = face_areas(V, F)
         GtM = (self.G.T @ sp.diags(np.tile(self.areas, 3))).tocsr()
@@ -57,16 +74,19 @@ class PoissonSolver:
         # empty row in L and must be pinned on its own, or the system is singular.
         pattern = abs(L) > 0
         self.n_components, self.labels = connected_components(pattern, directed=False)
-        pins = np.zeros(self.n_components, dtype=np.int64)
-        # pin each component's lowest-index vertex; deterministic for a given mesh
+        held = np.zeros(self.n_components, bool)
+        held[self.labels[self.fixed]] = True
+        self.centred = ~held  # components without a fixed vertex: pinned, then re-centred
+        # pin each free component's lowest-index vertex; deterministic for a given mesh
         order = np.argsort(self.labels, kind="stable")
         first = np.r_[0, np.flatnonzero(np.diff(self.labels[order])) + 1]
+        pins = np.zeros(self.n_components, dtype=np.int64)
         pins[self.labels[order[first]]] = order[first]
-        self.pins = pins
-        # Dirichlet rows in place (row/column of each pin replaced by the identity, its
-        # right-hand side zero) rather than removed, so vectors need no gather/scatter.
-        keep = np.ones(self.n_verts)
-        keep[pins] = 0.0
+        self.pins = pins[self.centred]
+        # Dirichlet rows in place (row/column of each pin and fixed vertex replaced by the
+        # identity, its right-hand side zero) rather than removed, so vectors need no gather/scatter.
+        keep = (~self.fixed).astype(np.float64)
+        keep[self.pins] = 0.0
         K = sp.diags(keep)
         Lp = (K @ L @ K + sp.diags(1.0 - keep)).tocoo()
         self._factor = CholeskySolverD(
@@ -82,23 +102,24 @@ class PoissonSolver:
         vals = np.repeat(A.data, 3)
         self.rhs_op = sp.csr_matrix((vals, (rows, cols)), shape=(3 * self.n_verts, 9 * self.n_faces))
         self._rhs_op_T = self.rhs_op.T.tocsr()
-        # per-component centring as two sparse products: means = P X, broadcast = S means
+        # per-component centring of the free components as two sparse products: means = P X,
+        # broadcast = S means (S P is symmetric, so the centring is self-adjoint)
         onehot = sp.csr_matrix((np.ones(self.n_verts), (np.arange(self.n_verts), self.labels)))
         counts = np.asarray(onehot.sum(axis=0)).ravel()
-        self._S = onehot  # (n, n_components)
-        self._P = (sp.diags(1.0 / counts) @ onehot.T).tocsr()  # (n_components, n)
-        self.source_centroids = self._P @ V
+        self.source_centroids = (sp.diags(1.0 / counts) @ onehot.T) @ V
+        self._S = onehot[:, np.flatnonzero(self.centred)]  # (n, free components)
+        self._P = (sp.diags(1.0 / counts[self.centred]) @ self._S.T).tocsr()  # (free components, n)
         self.J0 = jacobians(self.G, V)
-        # the part fit: centroids c + A(J) (c0_i - c), A = K(J) M3^-1 (module docstring)
+        # the part fit: centroids c + A(J) (c0_i - c), A = K(J) M3^-1 (module docstring); only
+        # without fixed vertices (those hold their parts where they are)
         self.parts_move_together, self.part_fit_condition = False, None
-        if self.n_components > 1:
+        if self.n_components > 1 and not self.fixed.any():
             M3 = np.einsum("f,fck,fdk->cd", self.areas, self.J0, self.J0)
             self.part_fit_condition = float(np.linalg.cond(M3))
             if self.part_fit_condition <= PART_FIT_MAX_CONDITION:
                 self.parts_move_together = True
                 self._M3_inv = np.linalg.inv(M3)
-                self._c = V.mean(axis=0)
-                self._D = self.source_centroids - self._c  # (n_components, 3)
+                self._D = self.source_centroids - V.mean(axis=0)  # (n_components, 3)
 
     # --- raw linear algebra (numpy, float64) ---------------------------------------------
     def solve_raw(self, rhs: np.ndarray) -> np.ndarray:
@@ -112,24 +133,27 @@ class PoissonSolver:
         return np.einsum("f,fck,fdk->cd", self.areas, J, self.J0) @ self._M3_inv
 
     def part_centroids(self, J: np.ndarray) -> np.ndarray:
-        """Where each part's vertex centroid goes, (n_components, 3), linear in J (m,3,3)."""
+        """Where each part's vertex centroid goes, (n_components, 3), linear in J (m,3,3)
+        (the parts held by a fixed vertex are not placed: their rows are the source centroids)."""
         if not self.parts_move_together:
             return self.source_centroids
-        return self._c + self._D @ self.part_map(J).T
+        return self.source_centroids + self._D @ (self.part_map(J) - np.eye(3)).T
 
     def forward_numpy(self, J: np.ndarray) -> np.ndarray:
         """J : (m,3,3) float64 -> V : (n,3) float64 (no autograd)."""
-        J = np.asarray(J, dtype=np.float64)
-        X = self.solve_raw((self.rhs_op @ J.reshape(-1)).reshape(-1, 3))
-        X += self._S @ (self.part_centroids(J) - self._P @ X)
-        return X
+        dJ = np.asarray(J, dtype=np.float64) - self.J0
+        u = self.solve_raw((self.rhs_op @ dJ.reshape(-1)).reshape(-1, 3))
+        u -= self._S @ (self._P @ u)
+        if self.parts_move_together:
+            u += self._S @ (self._D @ self.part_map(dJ).T)
+        return self.V0 + u
 
     def backward_numpy(self, grad_V: np.ndarray) -> np.ndarray:
         """Adjoint of the linear map J -> V. grad_V : (n,3) -> grad_J : (m,3,3)."""
         # the centring X - S P X is self-adjoint (P = S^T / counts): apply it to the gradient
         g = grad_V - self._S @ (self._P @ grad_V)
         grad_J = (self._rhs_op_T @ self.solve_raw(g).reshape(-1)).reshape(self.n_faces, 3, 3)
-        if self.parts_move_together:  # through the centroids c + D Aᵀ, A = K M3⁻¹, K = Σ|f| J J₀ᵀ
+        if self.parts_move_together:  # through the centroids c0 + D (A − I)ᵀ, A = K M3⁻¹, K = Σ|f| J J₀ᵀ
             grad_A = (self._S.T @ grad_V).T @ self._D
             grad_K = grad_A @ self._M3_inv.T
             grad_J += np.einsum("f,cd,fdk->fck", self.areas, grad_K, self.J0)
