@@ -38,7 +38,7 @@ def test_jacobians_to_losses_match_finite_differences_in_float64():
         emb = torch.einsum("k,vkd->vd", Vj.reshape(-1), to_emb)
         tokens = torch.tanh(Vj.reshape(-1) @ to_tok).reshape(4, 4, 8)
         feats = [sample_tokens(tokens * s, uv, RES, 8, 8, 32) for s in (1.0, 1.5)]
-        return (clip_loss(emb, text) + delta_clip_loss(emb, src, text, base) + 0.5 * identity_loss(J, J0)
+        return (clip_loss(emb, text) + delta_clip_loss(emb, src, text, base) + 0.5 * identity_loss(J)
                 + 0.5 * view_consistency_loss([feats[0], feats[1] + 0.1], visible, [(0, 1)]))
 
     J = (J0 + 0.05 * torch.randn(J0.shape, generator=gen, dtype=torch.float64)).requires_grad_(True)

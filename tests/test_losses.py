@@ -60,15 +60,15 @@ def test_delta_clip_gradient_at_the_start_is_bounded_whatever_the_embedding_norm
 
 
 def test_identity_loss_is_the_mean_over_all_nine_entries_of_every_face():
-    J0 = torch.eye(3).expand(4, 3, 3)
-    assert identity_loss(J0.clone(), J0).item() == 0.0
-    J = J0.clone()
+    I = torch.eye(3).expand(4, 3, 3)
+    assert identity_loss(I.clone()).item() == 0.0
+    J = I.clone()
     J[0, 0, 0] += 2.0
-    assert identity_loss(J, J0).item() == pytest.approx(4.0 / (9 * 4))  # the reference's ((J - I)**2).mean()
-    # towards the identity, the source's rank-2 Jacobians I - nn^T cost 1/9 per face (the normal column)
+    assert identity_loss(J).item() == pytest.approx(4.0 / (9 * 4))  # the reference's ((J - I)**2).mean()
+    # the source's rank-2 Jacobians I - nn^T cost 1/9 per face (the normal column)
     n = torch.tensor([0.0, 0.0, 1.0])
     tangent = (torch.eye(3) - torch.outer(n, n)).expand(4, 3, 3)
-    assert identity_loss(tangent, torch.eye(3)).item() == pytest.approx(1.0 / 9)
+    assert identity_loss(tangent).item() == pytest.approx(1.0 / 9)
 
 
 def test_close_view_pairs_wraps_azimuth():
