@@ -3,10 +3,14 @@
     import mideform
     summary = mideform.deform("spot.obj", "a giraffe", "a cow", out="out/giraffe")
 
-``deform`` mirrors ``mideform deform``; see ``mideform.run.deform`` for its arguments.
+    mideform.apply("out/giraffe", [0.5, 1.5], "out/giraffe_half.obj")
+
+``deform`` mirrors ``mideform deform`` (see ``mideform.run.deform`` for its arguments: every
+option, regions, anchors, several prompts and pictures included); ``apply`` mirrors
+``mideform apply`` (``mideform.replay.apply_run``).
 """
 __version__ = "0.1.0"
-__all__ = ["deform", "__version__"]
+__all__ = ["deform", "apply", "__version__"]
 
 
 def __getattr__(name: str):
@@ -15,4 +19,8 @@ def __getattr__(name: str):
         from .run import deform
 
         return deform
+    if name == "apply":
+        from .replay import apply_run
+
+        return apply_run
     raise AttributeError(f"module 'mideform' has no attribute {name!r}")

@@ -1,4 +1,4 @@
-"""``mideform`` command line: inspect, render, deform, metrics, sweep, bench, demo.
+"""``mideform`` command line: inspect, render, deform, apply, metrics, sweep, bench, demo.
 
 Parsing and dispatch only: each command calls one library function. The ``deform`` and
 ``bench`` flags come from ``DeformConfig``'s declarations (``config.add_config_flags``).
@@ -26,9 +26,13 @@ def _user_errors():
     from .guidance.encoders import EncoderError
     from .render.backend import BackendError
     from .render.scenes import SceneError
+    from .geometry.selection import SelectionError
+    from .geometry.symmetry import SymmetryError
+    from .guidance.targets import TargetError
     from .run import RunError
 
-    return (MeshError, ConfigError, EncoderError, SceneError, RunError, BackendError, ManifestError, WriteError)
+    return (MeshError, ConfigError, EncoderError, SceneError, RunError, BackendError, ManifestError, WriteError,
+            SelectionError, SymmetryError, TargetError)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -71,13 +75,19 @@ def _parser() -> argparse.ArgumentParser:
     s = sub.add_parser("deform", help="deform a mesh towards a text prompt")
     s.add_argument("mesh", help="OBJ/PLY/OFF file, or a scene XML whose shape id='mesh' names one")
     _preset_flag(s)
-    add_config_flags(s, skip=("preset",), required=("prompt",))
+    add_config_flags(s, skip=("preset",))
     s.add_argument("--config", help="JSON or TOML file of settings (between the preset and the flags)")
     s.add_argument("--out", default="out/deform", help="output folder (default: out/deform)")
     s.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     s.add_argument("--no-images", action="store_true", help="skip PNG renders of the result")
     s.add_argument("--exr", action="store_true", help="also write renders/*.exr: linear radiance, alpha and depth")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    s = sub.add_parser("apply", help="a finished run's deformation at another strength (0: source, 1: result)")
+    s.add_argument("run_dir", help="the --out folder of a deform run")
+    s.add_argument("--strength", required=True, help="S, or S1,S2,… for one mesh each and a strip picture")
+    s.add_argument("--out", required=True, help="mesh file to write (several strengths: <stem>_s<S>.obj beside it)")
+    s.add_argument("--no-images", action="store_true", help="no strip picture")
 
     s = sub.add_parser("metrics", help="JSON: self-intersections, flipped/degenerate faces, distortion, Chamfer")
     s.add_argument("mesh")
@@ -96,7 +106,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--subdivisions", type=int, default=4, help="icosphere level: 4 gives 5,120 faces")
     s.add_argument("--compare-vc", action="store_true", help="run with and without view consistency")
     _preset_flag(s)
-    add_config_flags(s, skip=("preset", "prompt", "base_prompt", "iters", "snapshot_every", "checkpoint_every"),
+    add_config_flags(s, skip=("preset", "prompt", "base_prompt", "iters", "snapshot_every", "checkpoint_every",
+                              "image_prompt", "base_image", "prompt_weights", "region", "anchors", "symmetry"),
                      defaults={"encoder": "random:ViT-B-32"})
 
     s = sub.add_parser("demo", help="the README's main job: deform a procedural sphere into 'a tall sphere', offline")
@@ -147,11 +158,20 @@ def _dispatch(args) -> int:
         from .run import deform
 
         settings = config_overrides(args)
-        prompt, base_prompt = settings.pop("prompt"), settings.pop("base_prompt", None)
+        prompt, base_prompt = settings.pop("prompt", None), settings.pop("base_prompt", None)
         summary = deform(args.mesh, prompt, base_prompt, args.out, preset=args.preset, config_file=args.config,
                          resume=args.resume, progress=not args.quiet, images=not args.no_images, exr=args.exr,
                          **settings)
         print(json.dumps({k: summary[k] for k in ("iterations_done", "wall_time_s", "final_losses", "outputs")}, indent=2))
+        return 0
+    if args.command == "apply":
+        from .replay import apply_run, parse_strengths
+
+        result = apply_run(args.run_dir, parse_strengths(args.strength), args.out, images=not args.no_images)
+        for path, s, t in zip(result["outputs"], result["strengths"], result["solve_s"]):
+            print(f"strength {s:g}: {path} (solve {1000 * t:.1f} ms)")
+        if result["strip"]:
+            print(f"strip: {result['strip']}")
         return 0
     if args.command == "metrics":
         from .evaluate.metrics import metrics_report

@@ -44,7 +44,7 @@ PRESETS: dict[str, dict] = {
     # CPU default: cheap enough for a laptop (see README for the per-iteration cost)
     "cpu": {},
     # the paper's reference settings (hours on a CPU)
-    "paper": dict(iters=2500, views=25, res=512, spp=8, alpha=0.5, identity_target="identity", aug_loc=True, light="cosine",
+    "paper": dict(iters=2500, views=25, res=512, spp=8, alpha=0.5, aug_loc=True, light="cosine",
                   vc_stride=8, vc_views=0, vc_every=1, snapshot_every=250, checkpoint_every=50),
     # demo: the bundled encoder on a ~1k-face mesh in a few minutes on 2 cores (README's main job)
     "demo": dict(encoder="bundled", cameras="framed", iters=200, views=6, res=128, spp=4, lr=0.02, lr_decay=0.5, vc_stride=8,
@@ -59,8 +59,19 @@ PRESETS: dict[str, dict] = {
 class DeformConfig:
     """Everything a deformation run depends on (written to ``config.json`` next to the result)."""
 
-    prompt: str = option("", "text describing the target shape")
+    prompt: tuple[str, ...] = option((), "text describing the target shape (give it again for several targets)")
     base_prompt: str | None = option(None, "text describing the source mesh; turns on the directional (ΔCLIP) loss")
+    image_prompt: tuple[str, ...] = option((), "a picture (PNG or JPEG) of the target, encoded by the image tower "
+                                               "(give it again for several)")
+    base_image: str | None = option(None, "a picture of the source for the image targets' directional loss (none: "
+                                          "the source mesh's render in the same view)")
+    prompt_weights: tuple[float, ...] = option((), "weights of the targets, the text prompts then the images, "
+                                                   "comma-separated (none: equal)", low=0)
+    region: str | None = option(None, "only this part deforms: a vertex index file (.txt or .npy, 0-based, the "
+                                      "input's order) or box:xmin,ymin,zmin,xmax,ymax,zmax in the input's coordinates")
+    anchors: str | None = option(None, "vertices held in place (hard constraints): an index file or box:…, the formats of region")
+    symmetry: str | None = option(None, "keep the deformation mirror-symmetric about the bounding-box centre plane "
+                                        "normal to this axis of the input", choices=("x", "y", "z"))
     encoder: str = option("auto", "encoder spec: auto (CLIP ViT-B/32 if on this machine, else bundled), ViT-B-32, "
                                   "ViT-B-16:laion2b_s34b_b79k, ViT-B-32:/path.safetensors, bundled, tiny")
     up: str = option("+y", "the input's up axis; the result is written back in the input's own frame",
@@ -78,10 +89,8 @@ class DeformConfig:
     delta_order: str = option("reference", "directional loss: subtract the raw embeddings, then normalise (the "
                                            "reference's), or normalise each first (mideform before)",
                               choices=("reference", "normalized"))
-    alpha: float = option(4.5, "weight of the identity regulariser, the mean over all 9·m entries of (J − target)² "
+    alpha: float = option(4.5, "weight of the identity regulariser, the mean over all 9·m entries of (J − I)² "
                                 "(the reference's definition; its value 0.5 is the paper preset's)", low=0)
-    identity_target: str = option("source", "what the identity regulariser pulls J towards: the source's J₀ = G V₀ "
-                                            "(I − nnᵀ), or the identity (the reference's)", choices=("source", "identity"))
     beta: float = option(0.5, "weight of the view-consistency loss", low=0)
     cameras: str = option("reference", "random views at the reference's distances, or framed to the mesh",
                           choices=("reference", "framed"))
@@ -109,11 +118,37 @@ class DeformConfig:
     checkpoint_every: int = option(25, "write a checkpoint every N iterations", low=1)
     preset: str = option("cpu", "named settings under the others (the table in the README)", choices=tuple(PRESETS))
 
+    def __post_init__(self):
+        # list settings accept one value or a list (config files, the API): stored as tuples
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if _kind(f) is tuple and not isinstance(v, tuple):
+                object.__setattr__(self, f.name, (v,) if isinstance(v, (str, int, float)) else tuple(v))
+
     def validate(self) -> "DeformConfig":
         """Raise ConfigError for a value of the wrong type or out of range; return self."""
         for f in fields(self):
             _check(f, getattr(self, f.name))
+        if any(not p.strip() for p in self.prompt):
+            raise ConfigError("prompt: an empty prompt; give --prompt with a text description of the target shape")
+        targets = len(self.prompt) + len(self.image_prompt)
+        if self.prompt_weights:
+            if len(self.prompt_weights) != targets:
+                raise ConfigError(f"prompt_weights={','.join(f'{w:g}' for w in self.prompt_weights)}: "
+                                  f"{len(self.prompt_weights)} weights for {targets} targets (the text prompts, then "
+                                  "the images); give one each")
+            if not any(w > 0 for w in self.prompt_weights):
+                raise ConfigError("prompt_weights: all weights are 0; give at least one positive weight")
+        if self.base_image is not None and not self.image_prompt:
+            raise ConfigError("base_image: it describes the source for an image target; give --image-prompt too")
         return self
+
+    @property
+    def target_weights(self) -> tuple[float, ...]:
+        """One weight per target (text prompts, then images), summing to 1."""
+        n = len(self.prompt) + len(self.image_prompt)
+        w = self.prompt_weights or (1.0,) * n
+        return tuple(float(x) / sum(w) for x in w)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -123,12 +158,23 @@ _FIELDS = {f.name: f for f in fields(DeformConfig)}
 
 
 # --- one field: its type, range and text form ---------------------------------------------------
-def _kind(f) -> type:
-    """The value type of a field: bool, int, float or str (``str | None`` is str)."""
+def _hint(f):
     hint = typing.get_type_hints(DeformConfig)[f.name]
     if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
         hint = next(a for a in typing.get_args(hint) if a is not type(None))
     return hint
+
+
+def _kind(f) -> type:
+    """The value type of a field: bool, int, float, str (``str | None`` is str) or tuple (a list
+    of ``_element(f)``)."""
+    hint = _hint(f)
+    return tuple if typing.get_origin(hint) is tuple else hint
+
+
+def _element(f) -> type:
+    """The type of a list setting's items (str or float)."""
+    return typing.get_args(_hint(f))[0]
 
 
 def _optional(f) -> bool:
@@ -138,6 +184,10 @@ def _optional(f) -> bool:
 def _allowed(f) -> str:
     """What a field accepts, in words ("an integer >= 1", "a number in [0, 1]", "one of 'a', 'b'")."""
     m, kind = f.metadata, _kind(f)
+    if kind is tuple:
+        if _element(f) is float:
+            return "numbers" + (f" >= {m['low']:g}" if m["low"] is not None else "") + ", comma-separated"
+        return "text, repeatable"
     if m["choices"]:
         return "one of " + ", ".join(repr(c) for c in m["choices"])
     if kind is bool:
@@ -154,6 +204,16 @@ def _allowed(f) -> str:
 def _check(f, v) -> None:
     m, kind = f.metadata, _kind(f)
     if v is None and _optional(f):
+        return
+    if kind is tuple:
+        el = _element(f)
+        ok = isinstance(v, tuple) and all(
+            isinstance(x, str) if el is str else
+            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
+        if ok and m["low"] is not None:
+            ok = all(x >= m["low"] for x in v)
+        if not ok:
+            raise ConfigError(f"{f.name}={v!r}: must be {_allowed(f)}")
         return
     ok_type = (isinstance(v, bool) if kind is bool else
                isinstance(v, int) and not isinstance(v, bool) if kind is int else
@@ -184,6 +244,8 @@ def parse_setting(name: str, text):
         return text
     f, v = _FIELDS[name], text.strip()
     kind = _kind(f)
+    if kind is tuple:
+        return _parse_list(f, text)
     if _optional(f) and v.lower() in ("none", "null", ""):
         return None
     try:
@@ -202,6 +264,23 @@ def parse_setting(name: str, text):
     return v
 
 
+def _parse_list(f, text: str) -> tuple:
+    """A list setting from text: a JSON list, or for numbers "1,2.5" (text: one item)."""
+    v = text.strip()
+    if v.startswith("["):
+        try:
+            items = json.loads(v)
+        except ValueError:
+            raise ConfigError(f"{f.name}={text!r}: not a JSON list") from None
+        return tuple(items)
+    if _element(f) is str:
+        return (text,)
+    try:
+        return tuple(float(t) for t in v.split(",") if t.strip())
+    except ValueError:
+        raise ConfigError(f"{f.name}={text!r}: must be {_allowed(f)}") from None
+
+
 # --- the command line -----------------------------------------------------------------------------
 def _flag(f) -> str:
     return f.metadata["flag"] or "--" + f.name.replace("_", "-")
@@ -210,9 +289,11 @@ def _flag(f) -> str:
 def _defaults_text(f) -> str:
     """'default: 400; paper: 2500, demo: 200, tiny: 4' — the real default and every preset's."""
     def show(v):
+        if isinstance(v, tuple):
+            return ",".join(f"{x:g}" if isinstance(x, float) else str(x) for x in v) or "none"
         return "none" if v is None else str(v).lower() if isinstance(v, bool) else str(v)
 
-    parts = ["required" if f.default == "" else f"default: {show(f.default)}"]
+    parts = [f"default: {show(f.default)}"]
     by_preset = [f"{p}: {show(vals[f.name])}" for p, vals in PRESETS.items() if f.name in vals]
     return "; ".join(parts + ([", ".join(by_preset)] if by_preset else []))
 
@@ -236,6 +317,10 @@ def add_config_flags(parser: argparse.ArgumentParser, *, skip=(), required=(), d
             kw.update(required=True, help=f"{m['help']} (required)")
         if kind is bool:
             parser.add_argument(_flag(f), action=argparse.BooleanOptionalAction, **kw)
+        elif kind is tuple and _element(f) is str:  # repeatable: --prompt a --prompt b
+            parser.add_argument(_flag(f), action="append", metavar=f.name.upper(), **kw)
+        elif kind is tuple:  # comma-separated numbers: --prompt-weights 1,2
+            parser.add_argument(_flag(f), type=lambda t, f=f: _parse_list(f, t), metavar="W1,W2,…", **kw)
         else:
             metavar = None if m["choices"] else f.name.upper()
             parser.add_argument(_flag(f), type=kind, choices=m["choices"], metavar=metavar, **kw)
@@ -244,8 +329,8 @@ def add_config_flags(parser: argparse.ArgumentParser, *, skip=(), required=(), d
 def config_overrides(args: argparse.Namespace) -> dict:
     """The settings given on the command line: {field: value} for every flag that was given
     (``preset`` is not among them: it is ``resolve_config``'s own argument)."""
-    return {f.name: getattr(args, f.name) for f in fields(DeformConfig)
-            if f.name != "preset" and getattr(args, f.name, None) is not None}
+    return {f.name: tuple(v) if isinstance(v, list) else v for f in fields(DeformConfig)
+            if f.name != "preset" and (v := getattr(args, f.name, None)) is not None}
 
 
 def options_markdown() -> str:
@@ -253,7 +338,7 @@ def options_markdown() -> str:
     rows = ["| flag | setting | default (presets) | allowed |", "|---|---|---|---|"]
     for f in fields(DeformConfig):
         flag = _flag(f) + (f" / --no-{f.name.replace('_', '-')}" if _kind(f) is bool else "")
-        allowed = "optional text" if _optional(f) and _kind(f) is str else _allowed(f)
+        allowed = "optional text" if _optional(f) and _kind(f) is str and not f.metadata["choices"] else _allowed(f)
         rows.append(f"| `{flag}` | {f.metadata['help']} | {_defaults_text(f)} | {allowed} |")
     return "\n".join(rows) + "\n"
 

@@ -15,7 +15,7 @@ from .geometry.obj_template import material_files, write_obj_like
 from .geometry.ply import ply_vertex_properties
 from .geometry.writers import write_ply_like
 
-__all__ = ["write_json", "write_mesh_outputs", "write_result_mesh"]
+__all__ = ["write_json", "write_mesh_outputs", "write_result_mesh", "copy_materials"]
 
 
 def write_json(path, obj) -> None:
@@ -47,17 +47,24 @@ def write_mesh_outputs(out_dir, loaded, transform, V_unit_source, V_unit_result)
     paths = {"result": out_dir / "result.obj", "source_ply": out_dir / "source_colors.ply",
              "result_ply": out_dir / "result_colors.ply"}
     write_result_mesh(paths["result"], loaded, V_res)
-    if _is_obj(loaded):  # the materials and textures the input names, so that the result is textured too
-        for f in material_files(loaded.path):
-            try:
-                target = out_dir / f.resolve().relative_to(loaded.path.resolve().parent)
-            except ValueError:  # outside the input's folder: keep its name only
-                target = out_dir / f.name
-            if not target.exists():
-                atomic_write_bytes(target, f.read_bytes())
+    copy_materials(out_dir, loaded)
     write_ply(paths["source_ply"], V_src, loaded.F_file, colors)
     write_ply(paths["result_ply"], V_res, loaded.F_file, colors)
     return paths
+
+
+def copy_materials(out_dir, loaded) -> None:
+    """The material and texture files an OBJ input names, copied into ``out_dir`` at the same
+    relative paths (once), so that a result written there is textured too."""
+    if not _is_obj(loaded):
+        return
+    for f in material_files(loaded.path):
+        try:
+            target = Path(out_dir) / f.resolve().relative_to(loaded.path.resolve().parent)
+        except ValueError:  # outside the input's folder: keep its name only
+            target = Path(out_dir) / f.name
+        if not target.exists():
+            atomic_write_bytes(target, f.read_bytes())
 
 
 def _is_obj(loaded) -> bool:

@@ -19,10 +19,12 @@ from tqdm import tqdm
 
 from . import __version__
 from .atomic import atomic_write_bytes
-from .config import DeformConfig, resolve_config
+from .config import ConfigError, DeformConfig, resolve_config
 from .figures import write_figures
 from .geometry import LoadedMesh, NormalizeTransform, load_mesh, mesh_from_arrays, normalize
 from .guidance.losses import LOSS_NAMES
+from .guidance.targets import read_image_targets, target_labels
+from .optimize.constraints import constraints_for
 from .optimize.deformation import STAGES, Deformation
 from .outputs import write_json, write_mesh_outputs, write_result_mesh
 from .render.previews import preview_images, preview_layers, save_exr, save_png
@@ -101,9 +103,9 @@ def _prepare_out(out: Path, identity: dict, resume: bool) -> bool:
             raise RunError(f"{run_file} is unreadable; choose another --out") from None
         if not resume:
             raise RunError(f"--out {out} holds another run; pass --resume to continue it or choose another --out")
-        ours_cfg = identity["config"]
+        ours_cfg = _comparable(identity["config"])
         # a setting added since that run was made counts as its declared default there
-        theirs_cfg = dict(DeformConfig().to_dict(), **theirs.get("config", {}))
+        theirs_cfg = _comparable(dict(DeformConfig().to_dict(), **theirs.get("config", {})))
         diff = sorted(k for k in set(ours_cfg) | set(theirs_cfg) if ours_cfg.get(k) != theirs_cfg.get(k))
         if theirs.get("mesh") != identity["mesh"]:
             diff.insert(0, "mesh")
@@ -113,10 +115,13 @@ def _prepare_out(out: Path, identity: dict, resume: bool) -> bool:
     return False
 
 
-def _save_checkpoint(out: Path, deformation: Deformation, done: int, wall: float) -> None:
-    buf = io.BytesIO()
-    torch.save({"format": 1, "iterations_done": done, "wall_s": wall, "state": deformation.state_dict()}, buf)
-    atomic_write_bytes(out / CHECKPOINT, buf.getvalue())
+def _comparable(config: dict) -> dict:
+    """A config as config.json holds it (lists, not tuples; one prompt as a list of one)."""
+    try:
+        config = DeformConfig(**config).to_dict()
+    except TypeError:  # a setting this version does not know: compared as it is
+        pass
+    return json.loads(json.dumps(config))
 
 
 def _read_log(path: Path, keep_below: int) -> list[dict]:
@@ -157,9 +162,9 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
     if isinstance(encoder, str):  # a spec, like --encoder; else an Encoder object (or None)
         settings["encoder"], encoder = encoder, None
     explicit_encoder = settings.get("encoder") is not None
-    cfg = resolve_config(preset, config_file, prompt=prompt, base_prompt=base_prompt, **settings)
-    if not isinstance(cfg.prompt, str) or not cfg.prompt.strip():
-        raise EncoderError("empty prompt: give --prompt with a text description of the target shape")
+    cfg = _absolute_paths(resolve_config(preset, config_file, prompt=prompt, base_prompt=base_prompt, **settings))
+    if not cfg.prompt and not cfg.image_prompt:
+        raise ConfigError("no target: give --prompt with a text description of the target shape, or --image-prompt")
     out = Path(out)
     scene_xml = None
     if isinstance(mesh, (tuple, list)):
@@ -168,6 +173,9 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         loaded, scene_xml = load_input(mesh)
         label = str(Path(mesh).resolve())
     identity = _identity(cfg, label)
+    V_unit, transform = normalize(loaded.V, up=cfg.up)
+    constraints = constraints_for(cfg, loaded, transform)  # bad --region/--anchors/--symmetry: before any output
+    targets = read_image_targets(cfg)
     do_resume = _prepare_out(out, identity, resume)
     if encoder is None and cfg.encoder == "auto" and cfg.preset == "paper" and not explicit_encoder:
         encoder = _paper_encoder()
@@ -177,7 +185,7 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
             print(f"mideform: {note}", file=sys.stderr)
     elif encoder is None:
         encoder = load_encoder(cfg.encoder)
-    for p in filter(None, (cfg.prompt, cfg.base_prompt)):
+    for p in (*cfg.prompt, *filter(None, [cfg.base_prompt])):
         encoder.check_prompt(p)
     if cfg.vc:
         encoder.check_stride(cfg.vc_stride)  # before any output, not at the first view-consistency step
@@ -185,8 +193,7 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
     if scene_xml is not None:
         atomic_write_bytes(out / "scene.xml", scene_xml)
         cfg = type(cfg)(**dict(cfg.to_dict(), scene=str(out / "scene.xml")))
-    V_unit, transform = normalize(loaded.V, up=cfg.up)
-    run = _Run(out, cfg, loaded, transform, Deformation(V_unit, loaded.F, cfg, encoder), encoder)
+    run = _Run(out, cfg, loaded, transform, Deformation(V_unit, loaded.F, cfg, encoder, constraints, targets), encoder)
     if do_resume:
         ckpt = torch.load(out / CHECKPOINT, weights_only=True)
         run.deformation.load_state_dict(ckpt["state"])
@@ -205,6 +212,17 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         raise Interrupted(run.done, out) from None
     _save_checkpoint(run)
     return _finish(run, images, exr)
+
+
+def _absolute_paths(cfg: DeformConfig) -> DeformConfig:
+    """The files a config names (region, anchors, pictures) as absolute paths, so that config.json
+    finds them again from anywhere (``apply``, ``--resume``)."""
+    def absolute(p):
+        return p if p is None or p.startswith("box:") else str(Path(p).resolve())
+
+    return type(cfg)(**dict(cfg.to_dict(), region=absolute(cfg.region), anchors=absolute(cfg.anchors),
+                            image_prompt=tuple(absolute(p) for p in cfg.image_prompt),
+                            base_image=absolute(cfg.base_image)))
 
 
 def _paper_encoder():
@@ -227,7 +245,8 @@ def _loop(run: _Run, log_path: Path, progress: bool) -> None:
         with open(log_path, "a") as log:
             for t in bar:
                 step = run.deformation.step(t)
-                row = {"iter": t, **step.losses, "lr": step.lr, "rolled_back": step.rolled_back,
+                row = {"iter": t, **step.losses, "similarity": step.similarities, "lr": step.lr,
+                       "rolled_back": step.rolled_back,
                        "times": {k: round(v, 5) for k, v in step.times.items()}}
                 log.write(json.dumps(row) + "\n")
                 log.flush()
@@ -322,6 +341,10 @@ def _finish(run: _Run, images: bool, exr: bool = False, interrupted: bool = Fals
     rows = run.rows
     stage_means = {s: float(np.mean([r["times"].get(s, 0.0) for r in rows])) if rows else 0.0 for s in STAGES}
     last = rows[-1] if rows else {}
+    similarity = next((r["similarity"] for r in reversed(rows) if r.get("similarity")), None)
+    targets = target_labels(cfg)
+    for k, t in enumerate(targets):
+        t["final_similarity"] = None if similarity is None else round(float(similarity[k]), 6)
     summary = {
         "iterations_done": run.done,
         "iterations": cfg.iters,
@@ -330,6 +353,8 @@ def _finish(run: _Run, images: bool, exr: bool = False, interrupted: bool = Fals
         "mean_time_per_iteration_s": round(sum(stage_means.values()), 4),
         "mean_time_per_stage_s": {k: round(v, 5) for k, v in stage_means.items()},
         "final_losses": {k: last[k] for k in (*LOSS_NAMES, "total") if k in last},
+        "targets": targets,
+        "constraints": d.param.constraints.report(),
         "best": {name: {"iteration": b["iteration"], "loss": b["loss"]} for name, b in run.best.items()},
         "rolled_back_steps": d.rollbacks,
         "encoder": run.encoder.describe(),

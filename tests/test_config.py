@@ -21,6 +21,8 @@ def deform_help() -> str:
 
 
 def shown(v) -> str:
+    if isinstance(v, tuple):
+        return ",".join(f"{x:g}" if isinstance(x, float) else str(x) for x in v) or "none"
     return "none" if v is None else str(v).lower() if isinstance(v, bool) else str(v)
 
 
@@ -48,6 +50,9 @@ def _other_value(f):
     """A valid value different from the default, and its text on the command line."""
     default = getattr(DeformConfig(), f.name)
     m = f.metadata
+    if isinstance(default, tuple):  # list settings: one item
+        v = (1.0,) if f.name == "prompt_weights" else ("a cube",)
+        return v, ["--" + f.name.replace("_", "-") + "=" + shown(v)]
     if m["choices"]:
         v = next(c for c in m["choices"] if c != default)
     elif isinstance(default, bool):
@@ -69,7 +74,7 @@ def test_every_setting_has_a_flag_that_sets_it(f):
     args = _parser().parse_args(base + argv)
     overrides = config_overrides(args)
     assert overrides[f.name] == value
-    if f.name != "scene":
+    if f.name not in ("scene", "base_image"):  # a base image needs an image prompt
         assert getattr(resolve_config(args.preset, **overrides), f.name) == value
 
 

@@ -57,9 +57,9 @@ def test_tiny_deform_writes_every_output(tmp_path, mesh_with_unreferenced):
     assert sum(stages.values()) == pytest.approx(summary["mean_time_per_iteration_s"], abs=1e-3)
     rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
     assert [r["iter"] for r in rows] == [0, 1, 2, 3]
-    assert rows[0]["identity"] == 0.0 and rows[-1]["identity"] > 0.0
+    assert rows[-1]["identity"] != rows[0]["identity"]  # J moved
     config = json.loads((out / "config.json").read_text())
-    assert config["config"]["prompt"] == "a cube" and config["config"]["views"] == 2
+    assert config["config"]["prompt"] == ["a cube"] and config["config"]["views"] == 2
     from PIL import Image
 
     gif = Image.open(out / "figures" / "turntable.gif")
@@ -358,8 +358,8 @@ def test_paper_preset_without_clip_weights_is_refused_unless_an_encoder_is_given
     assert s["iterations_done"] == 1
 
 
-def test_identity_target_identity_starts_at_the_normal_columns_cost(tmp_path, mesh_with_unreferenced):
-    deform(mesh_with_unreferenced, "a cube", None, tmp_path / "i", images=False, identity_target="identity", **TINY)
+def test_the_identity_regulariser_starts_at_the_normal_columns_cost(tmp_path, mesh_with_unreferenced):
+    deform(mesh_with_unreferenced, "a cube", None, tmp_path / "i", images=False, **TINY)
     rows = [json.loads(line) for line in (tmp_path / "i" / "log.jsonl").read_text().splitlines()]
     # J0 = I - nn^T per face: (J0 - I)^2 averaged over the 9 entries is 1/9 on every face
     assert rows[0]["identity"] == pytest.approx(1 / 9, rel=1e-4)

@@ -17,7 +17,6 @@ import numpy as np
 import torch
 
 from ..config import DeformConfig
-from ..geometry.poisson import PoissonSolver
 from ..guidance.losses import (
     clip_loss,
     delta_clip_loss,
@@ -29,11 +28,19 @@ from ..guidance.losses import (
 from ..render.colour import linear_to_srgb
 from ..render.differentiable import render_views
 from ..render.renderer import Renderer
+from ..guidance.targets import ImageTargets
+from .constraints import Constraints
 from .parameterization import make_parameterization
 from .schedule import step_size
 from .views import Views, iteration_views
 
 __all__ = ["Deformation", "StepResult", "STAGES"]
+
+
+def _batch(images, size: int) -> torch.Tensor:
+    """Pictures [(3,H,W)] resized to the encoder's input, (k,3,size,size)."""
+    return torch.cat([torch.nn.functional.interpolate(im[None], size=(size, size), mode="bilinear",
+                                                      antialias=True, align_corners=False) for im in images])
 
 STAGES = ("poisson", "render_fwd", "render_bwd", "encoder_fwd", "encoder_bwd", "vc_features", "optimizer", "other")
 
@@ -49,6 +56,7 @@ class StepResult:
     rolled_back: bool = False
     lr: float = 0.0
     vertices: torch.Tensor | None = None
+    similarities: list | None = None  # per target: mean cosine of the views to it
 
 
 class _Timer:
@@ -78,24 +86,40 @@ class Deformation:
     F : (m,3) int array.
     config : DeformConfig.
     encoder : a loaded ``Encoder`` (see ``mideform.guidance.encoders``).
+    constraints : ``Constraints`` (region, anchors, symmetry), or None for none.
+    images : ``ImageTargets`` read from ``--image-prompt`` / ``--base-image`` (None: none).
+
+    Targets are the text prompts then the pictures, weighted by ``config.target_weights``: the
+    similarity and directional losses are Σ wₖ·lossₖ over them (the directional one over the
+    targets that have a direction: text ones with a base prompt, every picture).
     """
 
-    def __init__(self, V, F, config: DeformConfig, encoder):
+    def __init__(self, V, F, config: DeformConfig, encoder, constraints: Constraints | None = None,
+                 images: ImageTargets | None = None):
         self.cfg = cfg = config
         self.V0 = torch.tensor(np.asarray(V), dtype=torch.float32)
         self.F = np.asarray(F, dtype=np.int64)
-        self.param = make_parameterization(cfg.param, PoissonSolver(V, F), self.V0)
+        self.param = make_parameterization(cfg.param, V, F, constraints)
         self.renderer = Renderer(V, F, scene=cfg.scene, res=cfg.res, spp=cfg.spp, sppp=cfg.sppp)
         self.encoder = encoder
+        images = images or ImageTargets()
         with torch.no_grad():
-            self.text_emb = encoder.encode_text([cfg.prompt])[0]
+            texts = encoder.encode_text(list(cfg.prompt)) if cfg.prompt else None
+            pics = encoder.encode_image(_batch(images.images, encoder.input_size)) if images.images else None
+            self.target_embs = torch.cat([e for e in (texts, pics) if e is not None])  # (k, d)
             self.base_emb = encoder.encode_text([cfg.base_prompt])[0] if cfg.base_prompt else None
+            self.base_image_emb = (encoder.encode_image(_batch([images.base], encoder.input_size))[0]
+                                   if images.base is not None else None)
+        self.n_text = len(cfg.prompt)
+        self.weights = torch.tensor(cfg.target_weights, dtype=torch.float32)
+        # which targets have a direction for ΔCLIP: text ones with a base prompt, and every picture
+        has_dir = [self.base_emb is not None] * self.n_text + [True] * (len(self.target_embs) - self.n_text)
+        self._directional = [k for k, d in enumerate(has_dir) if d and self.weights[k] > 0]
+        self.similarities = []  # per target, the last step's mean cosine of the views to it
         self.optimizer = torch.optim.Adam([self.param.parameter], lr=cfg.lr)
         self.lr = cfg.lr
         self.rollbacks = 0
         self._render_times = {}  # render_views' own measurement of its backward pass
-        source = self.param.source_jacobians
-        self._identity_target = source if cfg.identity_target == "source" else torch.eye(3, dtype=source.dtype)
 
     def vertices(self) -> torch.Tensor:
         """Current vertices (n,3), differentiable in the parameter."""
@@ -112,7 +136,7 @@ class Deformation:
         Vd = V.detach()
         timer.lap("other")
         images = render_views(self.renderer, V, views.cameras, views.backgrounds, views.seeds, self._render_times)
-        use_delta = self.base_emb is not None and cfg.w_delta > 0
+        use_delta = bool(self._directional) and cfg.w_delta > 0
         with torch.no_grad():
             srcs = render_views(self.renderer, self.V0, views.cameras, views.backgrounds, views.seeds) if use_delta else None
         timer.lap("render_fwd")
@@ -123,13 +147,14 @@ class Deformation:
             emb, tokens = enc.encode_image_and_tokens(xin, cfg.vc_stride)  # one pass for both
         if emb is None:
             emb = enc.encode_image(xin)
-        losses["clip"] = clip_loss(emb, self.text_emb)
+        per_target = torch.stack([clip_loss(emb, t) for t in self.target_embs])  # (k,)
+        self.similarities = (-per_target.detach()).tolist()
+        losses["clip"] = (self.weights * per_target).sum()
         if use_delta:
             with torch.no_grad():
                 src_emb = enc.encode_image(linear_to_srgb(srcs.permute(0, 3, 1, 2)))
-            losses["delta_clip"] = delta_clip_loss(emb, src_emb, self.text_emb, self.base_emb,
-                                                   normalize_first=cfg.delta_order == "normalized")
-        losses["identity"] = identity_loss(self.param.jacobians(V), self._identity_target)
+            losses["delta_clip"] = self._delta(emb, src_emb)
+        losses["identity"] = identity_loss(self.param.jacobians(V))
         timer.lap("encoder_fwd")
         if sel:
             tokens = enc.patch_tokens(xin[sel], cfg.vc_stride) if tokens is None else tokens[sel]
@@ -143,6 +168,22 @@ class Deformation:
             losses["view_consistency"] = view_consistency_loss(feats, vis, list(views.vc_pairs))
             timer.lap("vc_features")
         return losses
+
+    def _delta(self, emb: torch.Tensor, src_emb: torch.Tensor) -> torch.Tensor:
+        """Σ wₖ·ΔCLIPₖ / Σ wₖ over the targets with a direction. Text targets run text to text
+        (from the base prompt); pictures run image to image, from ``--base-image`` or from the
+        source's render in each view (a text base would measure CLIP's image-text gap instead)."""
+        order = "normalized" if self.cfg.delta_order == "normalized" else None
+        terms, w = [], []
+        for k in self._directional:
+            if k < self.n_text:
+                start = self.base_emb
+            else:
+                start = self.base_image_emb if self.base_image_emb is not None else src_emb
+            terms.append(delta_clip_loss(emb, src_emb, self.target_embs[k], start, normalize_first=order is not None))
+            w.append(self.weights[k])
+        w = torch.stack(w)
+        return (w * torch.stack(terms)).sum() / w.sum()
 
     def step(self, t: int) -> StepResult:
         """Iteration t: losses, gradients, one Adam step (rolled back if anything is not finite)."""
@@ -193,7 +234,7 @@ class Deformation:
                 param.copy_(saved[0])
             self.optimizer.load_state_dict(saved[1])
             return self._reject(t, values, timer, "parameters", Vd)
-        return StepResult(t, values, dict(timer.times), False, self.lr_at(t), Vd)
+        return StepResult(t, values, dict(timer.times), False, self.lr_at(t), Vd, list(self.similarities))
 
     def _reject(self, t, values, timer, what, V=None) -> StepResult:
         """A non-finite step: nothing is applied, the step size is halved."""

@@ -1,8 +1,10 @@
 """What the optimiser moves: per-face Jacobians (TextDeformer) or per-vertex offsets (the ablation).
 
 Both have the same interface: ``parameter`` (the leaf tensor Adam updates), ``vertices()``
-(n,3), differentiable in it, ``jacobians(V)`` (m,3,3) for the identity regulariser, and
-``source_jacobians`` J₀ = G V₀ (m,3,3).
+(n,3), differentiable in it, ``jacobians(V)`` (k,3,3) of the k free faces for the identity
+regulariser, ``source_jacobians`` J₀ = G V₀ (m,3,3), and ``vertices_at(parameter, s)``, the
+mesh at strength s (0: the source, 1: the parameter's own). Both honour the run's
+``Constraints``: fixed vertices stay where they are and displacements stay mirror-symmetric.
 """
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ import torch
 
 from ..geometry.jacobians import unstack
 from ..geometry.poisson import PoissonSolver
+from .constraints import Constraints
 
 __all__ = ["JacobianField", "VertexOffsets", "PARAMETERIZATIONS", "make_parameterization"]
 
@@ -18,50 +21,80 @@ __all__ = ["JacobianField", "VertexOffsets", "PARAMETERIZATIONS", "make_paramete
 class JacobianField:
     """One 3×3 Jacobian per face; vertices from the prefactored Poisson solve.
 
-    solver : the ``PoissonSolver`` of the source mesh. The parameter starts at J₀, so the first
-    solve returns the source vertices.
+    solver : the ``PoissonSolver`` of the source mesh, with the constraints' fixed vertices. The
+    parameter starts at J₀, so the first solve returns the source vertices.
     """
 
-    def __init__(self, solver: PoissonSolver, V0: torch.Tensor):
-        self.solver = solver
+    def __init__(self, solver: PoissonSolver, V0: torch.Tensor, constraints: Constraints | None = None):
+        self.solver, self.V0 = solver, V0
+        self.constraints = constraints or Constraints.none(solver.n_verts, solver.n_faces)
+        self._free = torch.from_numpy(self.constraints.free_faces)
         self.source_jacobians = solver.source_jacobians(torch.float32)
         self.parameter = self.source_jacobians.clone().requires_grad_(True)
 
     def vertices(self) -> torch.Tensor:
-        """V = argmin Σ|f|·‖∇_f V − J_f‖², (n,3)."""
-        return self.solver.solve(self.parameter)
+        """V = argmin Σ|f|·‖∇_f V − J_f‖² with the fixed vertices held, (n,3)."""
+        V = self.solver.solve(self.parameter)
+        if self.constraints.pair is None:
+            return V
+        return self.V0.to(V.dtype) + self.constraints.symmetric(V - self.V0.to(V.dtype))
 
     def jacobians(self, V: torch.Tensor) -> torch.Tensor:
-        """The Jacobians themselves, (m,3,3) (V is not needed)."""
-        return self.parameter
+        """The Jacobians of the free faces, (k,3,3) (V is not needed)."""
+        return self.parameter if bool(self._free.all()) else self.parameter[self._free]
+
+    def vertices_at(self, parameter: torch.Tensor, strength: float) -> np.ndarray:
+        """(n,3) float64: the mesh solved from J₀ + s·(J − J₀), J = parameter (m,3,3)."""
+        J0 = self.solver.J0
+        V = self.solver.forward_numpy(J0 + strength * (parameter.detach().double().numpy() - J0))
+        V0 = self.solver.V0
+        return V0 + self.constraints.symmetric(torch.from_numpy(V - V0)).numpy()
 
 
 class VertexOffsets:
     """The paper's ablation: an offset per vertex, V = V₀ + D; J = G V for the regulariser."""
 
-    def __init__(self, solver: PoissonSolver, V0: torch.Tensor):
+    def __init__(self, solver: PoissonSolver, V0: torch.Tensor, constraints: Constraints | None = None):
         self.V0 = V0
         self.n_faces = solver.n_faces
+        self.constraints = constraints or Constraints.none(solver.n_verts, solver.n_faces)
+        self._free = torch.from_numpy(self.constraints.free_faces)
+        self._moves = torch.from_numpy(~self.constraints.fixed)[:, None]
         self.source_jacobians = solver.source_jacobians(torch.float32)
         self.parameter = torch.zeros_like(V0).requires_grad_(True)
         self._G = _sparse_torch(solver.G)
 
+    def _offsets(self, D: torch.Tensor) -> torch.Tensor:
+        return self.constraints.symmetric(D * self._moves) if self.constraints.active else D
+
     def vertices(self) -> torch.Tensor:
-        return self.V0 + self.parameter
+        return self.V0 + self._offsets(self.parameter)
 
     def jacobians(self, V: torch.Tensor) -> torch.Tensor:
-        """Per-face gradients of V, (m,3,3)."""
-        return unstack(torch.sparse.mm(self._G, V), self.n_faces)
+        """Per-face gradients of V on the free faces, (k,3,3)."""
+        J = unstack(torch.sparse.mm(self._G, V), self.n_faces)
+        return J if bool(self._free.all()) else J[self._free]
+
+    def vertices_at(self, parameter: torch.Tensor, strength: float) -> np.ndarray:
+        """(n,3) float64: V₀ + s·D, D = parameter (n,3)."""
+        D = self._offsets(parameter.detach().double())
+        return self.V0.double().numpy() + strength * D.numpy()
 
 
 PARAMETERIZATIONS = {"jacobians": JacobianField, "vertices": VertexOffsets}
 
 
-def make_parameterization(kind: str, solver: PoissonSolver, V0: torch.Tensor):
-    """The parameterisation named ``kind`` ("jacobians" or "vertices") of the source mesh V0 (n,3)."""
+def make_parameterization(kind: str, V0, F, constraints: Constraints | None = None):
+    """The parameterisation named ``kind`` ("jacobians" or "vertices") of the source mesh.
+
+    V0 : (n,3) float array (unit frame); F : (m,3) int; constraints : fixed vertices, free faces,
+    symmetry (none by default). Builds and prefactors the Poisson system once.
+    """
     if kind not in PARAMETERIZATIONS:
         raise ValueError(f"param={kind!r}: choose one of {', '.join(PARAMETERIZATIONS)}")
-    return PARAMETERIZATIONS[kind](solver, V0)
+    fixed = None if constraints is None else constraints.fixed
+    solver = PoissonSolver(V0, F, fixed=fixed)
+    return PARAMETERIZATIONS[kind](solver, torch.tensor(np.asarray(V0), dtype=torch.float32), constraints)
 
 
 def _sparse_torch(G) -> torch.Tensor:

@@ -34,7 +34,8 @@ def run_row(row: Row, out: str, eval_encoder: str = "auto", threads: int | None 
 
         opts = dict(row.options)
         preset = opts.pop("preset", "cpu")
-        summary = deform(row.mesh, row.prompt, row.base_prompt, run_dir / "run", preset=preset, progress=False,
+        prompt = opts.pop("prompt", row.prompt or None)  # several prompts: the row's list
+        summary = deform(row.mesh, prompt, row.base_prompt, run_dir / "run", preset=preset, progress=False,
                          resume=True, **opts)
         src = load_mesh(row.mesh)
         res = load_mesh(run_dir / "run" / "result.obj")

@@ -40,13 +40,26 @@ class Row:
 
 
 def variant_of(options: dict) -> str:
-    """'vertices', 'no-vc', 'vertices-no-vc' or 'default' from a row's options."""
+    """The row's variant from its options, e.g. 'vertices', 'no-vc', 'region-sym-x', 'image' or
+    'default': the ablations and the control features, joined by '-'."""
     parts = []
     if options.get("param") == "vertices":
         parts.append("vertices")
     if options.get("vc") is False:
         parts.append("no-vc")
+    for key in ("region", "anchors"):
+        if options.get(key):
+            parts.append(key)
+    if options.get("symmetry"):
+        parts.append(f"sym-{options['symmetry']}")
+    if options.get("image_prompt"):
+        parts.append("image")
+    if len(options.get("prompt") or ()) > 1 or options.get("prompt_weights"):
+        parts.append("weighted")
     return "-".join(parts) or "default"
+
+
+_FILE_OPTIONS = ("region", "anchors", "image_prompt", "base_image")  # paths relative to the manifest
 
 
 _SETTINGS = {f.name for f in fields(DeformConfig)}
@@ -72,6 +85,14 @@ def _parse_options(text) -> dict:
             raise ValueError(f"unknown option {k!r}")
         out[k] = parse_setting(k, v)  # by the type DeformConfig declares
     return out
+
+
+def _relative_to(folder: Path, value):
+    """A file option's path(s) resolved against the manifest's folder (box: specs as they are)."""
+    if isinstance(value, (tuple, list)):
+        return tuple(_relative_to(folder, v) for v in value)
+    value = str(value)
+    return value if value.startswith("box:") else str((folder / value).resolve())
 
 
 def read_manifest(path) -> list[Row]:
@@ -108,17 +129,24 @@ def read_manifest(path) -> list[Row]:
             rows.append(Row(i, "", "", problem=f"row {i} is not a mapping"))
             continue
         mesh = str(r.get("mesh") or "")
-        row = Row(i, str((path.parent / mesh).resolve()) if mesh else "", str(r.get("prompt") or ""),
-                  (r.get("base_prompt") or None))
+        prompts = r.get("prompt") or ""
+        several = isinstance(prompts, list)  # YAML: prompt: [a cube, a cone], weighted by prompt_weights
+        row = Row(i, str((path.parent / mesh).resolve()) if mesh else "",
+                  " + ".join(map(str, prompts)) if several else str(prompts), (r.get("base_prompt") or None))
         try:
             row.options = _parse_options(r.get("options"))
+            if several:
+                row.options["prompt"] = tuple(str(p) for p in prompts)
+            for key in _FILE_OPTIONS:
+                if row.options.get(key):
+                    row.options[key] = _relative_to(path.parent, row.options[key])
         except ValueError as exc:
             row.problem = f"bad options: {exc}"
         if not row.problem and not mesh:
             row.problem = "no mesh given"
         elif not row.problem and not Path(row.mesh).is_file():
             row.problem = f"mesh not found: {mesh}"
-        elif not row.problem and not row.prompt.strip():
+        elif not row.problem and not row.prompt.strip() and not row.options.get("image_prompt"):
             row.problem = "empty prompt"
         if not row.problem:
             if row.id in seen:

@@ -1,0 +1,102 @@
+"""Replaying a finished run at another strength: ``mideform apply`` (Geometry in Style's replay).
+
+The map from Jacobians to vertices is affine and prefactored, so the mesh at strength s is one
+solve from J₀ + s·(J − J₀), J the run's last Jacobians: s = 0 gives the source, s = 1 the run's
+``result.obj`` (to float rounding), s > 1 exaggerates. The run's own constraints (region,
+anchors, symmetry) hold at every strength, and the outputs keep the input's UVs and materials
+as ``result.obj`` does.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .config import ConfigError, DeformConfig
+from .geometry import load_mesh, normalize
+from .optimize.constraints import constraints_for
+from .optimize.parameterization import make_parameterization
+from .outputs import copy_materials, write_result_mesh
+from .run import CHECKPOINT, RUN_FILE, RunError, load_input
+
+__all__ = ["apply_run", "parse_strengths", "strength_paths"]
+
+
+def parse_strengths(text) -> list[float]:
+    """'0,0.5,1' (or a number, or a list of numbers) -> [0.0, 0.5, 1.0]; ConfigError if not numbers."""
+    items = text.split(",") if isinstance(text, str) else np.atleast_1d(text).tolist()
+    try:
+        values = [float(t) for t in items if str(t).strip()]
+    except ValueError:
+        raise ConfigError(f"--strength {text}: expected numbers, comma-separated (e.g. 0,0.5,1,1.5)") from None
+    if not values or not all(np.isfinite(values)):
+        raise ConfigError(f"--strength {text}: expected finite numbers, comma-separated (e.g. 0,0.5,1,1.5)")
+    return values
+
+
+def strength_paths(out, strengths: list[float]) -> list[Path]:
+    """One strength: ``out`` itself; several: ``<stem>_s<value><suffix>`` beside it."""
+    out = Path(out)
+    if len(strengths) == 1:
+        return [out]
+    return [out.with_name(f"{out.stem}_s{s:g}{out.suffix or '.obj'}") for s in strengths]
+
+
+def _read_run(run_dir: Path):
+    try:
+        meta = json.loads((run_dir / RUN_FILE).read_text())
+        known = {k: v for k, v in meta["config"].items() if k in DeformConfig.__dataclass_fields__}
+        cfg = DeformConfig(**known)
+    except FileNotFoundError:
+        raise RunError(f"{run_dir}: no {RUN_FILE}; give the folder of a mideform deform run") from None
+    except (ValueError, KeyError, TypeError):
+        raise RunError(f"{run_dir / RUN_FILE}: unreadable; give the folder of a mideform deform run") from None
+    if not (run_dir / CHECKPOINT).is_file():
+        raise RunError(f"{run_dir}: no {CHECKPOINT}; the run has not finished an iteration")
+    state = torch.load(run_dir / CHECKPOINT, weights_only=True)["state"]
+    mesh = Path(meta.get("mesh", ""))
+    if mesh.is_file():
+        loaded, _ = load_input(mesh)
+    elif (run_dir / "source_colors.ply").is_file():  # a run from arrays, or the input moved: its own copy
+        loaded = load_mesh(run_dir / "source_colors.ply")
+    else:
+        raise RunError(f"{run_dir}: the input mesh {mesh} is gone and the run has no source_colors.ply")
+    return cfg, state["param"], loaded
+
+
+def apply_run(run_dir, strengths, out, *, images: bool = True) -> dict:
+    """Write the run in ``run_dir`` at each strength in ``strengths`` (list of floats) to ``out``.
+
+    out : the mesh file for one strength; for several, ``<stem>_s<value>.obj`` beside it and,
+    with ``images``, ``<stem>_strip.png`` (the meshes left to right in correspondence colours).
+    Returns {"outputs": [paths], "solve_s": [seconds per strength], "strip": path or None}.
+    """
+    run_dir, out = Path(run_dir), Path(out)
+    if out.is_dir():
+        raise ConfigError(f"--out {out} is a folder; give a mesh file name such as {out / 'result.obj'}")
+    cfg, param, loaded = _read_run(run_dir)
+    V_unit, transform = normalize(loaded.V, up=cfg.up)
+    field = make_parameterization(cfg.param, V_unit, loaded.F, constraints_for(cfg, loaded, transform))
+    if param.shape != field.parameter.shape:
+        raise RunError(f"{run_dir}: the checkpoint does not fit the mesh {loaded.path} (was it changed?)")
+    paths, times, meshes = strength_paths(out, strengths), [], []
+    out.parent.mkdir(parents=True, exist_ok=True)
+    for s, path in zip(strengths, paths):
+        t0 = time.perf_counter()
+        V = field.vertices_at(param, s)  # the solve, with the factor made once above
+        times.append(time.perf_counter() - t0)
+        meshes.append(V)
+        write_result_mesh(path, loaded, loaded.to_file_order(transform.invert(V)))
+    copy_materials(out.parent, loaded)
+    strip = None
+    if images and len(strengths) > 1:
+        from .figures import color_renderer, snapshot_strip
+        from .render.previews import save_png
+
+        strip = out.with_name(f"{out.stem}_strip.png")
+        save_png(strip, snapshot_strip(color_renderer(V_unit, loaded.F, res=192), meshes))
+    return {"outputs": [str(p) for p in paths], "strengths": list(strengths), "solve_s": times,
+            "strip": None if strip is None else str(strip)}
