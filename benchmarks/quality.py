@@ -1,6 +1,6 @@
 """Does the whole pipeline do what it should? Deformations with the bundled encoder, measured.
 
-    python benchmarks/quality.py [--seeds 0 1 2] [--iters N] [--out out/quality] [--resume]
+    python benchmarks/quality.py [--seeds 0 1 2] [--iters N] [--out out/quality] [--resume] [--set aug_loc=true …]
 
 For each seed, with ``--preset demo`` on a 1,280-face icosphere:
 - "a cube": Chamfer distance to a unit cube (the mesh scaled to unit volume), before and after (reduction %);
@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mideform.config import parse_setting
 from mideform.geometry import load_mesh
 from mideform.evaluate.metrics import aspect_ratio, chamfer_to_cube, self_intersections
 from mideform.run import deform
@@ -84,8 +85,12 @@ def main():
     p.add_argument("--out", default="out/quality")
     p.add_argument("--only", choices=("cube", "tall", "flat", "ablation"), nargs="+")
     p.add_argument("--resume", action="store_true", help="reuse finished runs in --out made with the same settings")
+    p.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE", help="other settings on top of the demo preset")
     a = p.parse_args()
     settings = {"iters": a.iters} if a.iters else {}
+    for item in a.set:
+        key, _, value = item.partition("=")
+        settings[key] = parse_setting(key, value)
     if a.resume:  # finished runs in --out with the same settings are reused, interrupted ones continued
         settings["resume"] = True
     todo = a.only or ["cube", "tall", "flat", "ablation"]

@@ -59,7 +59,7 @@ def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="mideform", description="Text-guided mesh deformation (TextDeformer) on Mitsuba 3.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    s = sub.add_parser("inspect", help="print a JSON report of a mesh (defects, Poisson round trip)")
+    s = sub.add_parser("inspect", help="print a JSON report of a mesh (defects, Poisson stretch error)")
     s.add_argument("mesh")
     _up_flag(s)
 

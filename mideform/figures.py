@@ -50,11 +50,17 @@ def turntable_gif(r: Renderer, V, path, frames: int = 24, elevation: float = 20.
     atomic_write_bytes(path, buf.getvalue())
 
 
-def side_by_side(r: Renderer, V_source, V_result, azimuths=(30.0, 210.0)) -> np.ndarray:
-    """(H, W, 3) uint8: source | result from each azimuth, in correspondence colours."""
+def side_by_side(r: Renderer, V_source, V_result, azimuths=(30.0, 210.0), same_frame: bool = False) -> np.ndarray:
+    """(H, W, 3) uint8: source | result from each azimuth, in correspondence colours.
+
+    same_frame : one camera for both, framing the larger (shows what stayed in place, e.g. anchors);
+    else each mesh fills its own tile.
+    """
+    both = np.vstack([np.asarray(V_source), np.asarray(V_result)])
     tiles = []
     for a in azimuths:
-        tiles += [_render(r, V_source, _camera(V_source, a)), _render(r, V_result, _camera(V_result, a))]
+        cams = [_camera(both, a)] * 2 if same_frame else [_camera(V_source, a), _camera(V_result, a)]
+        tiles += [_render(r, V_source, cams[0]), _render(r, V_result, cams[1])]
     return np.concatenate(tiles, axis=1)
 
 

@@ -2,9 +2,10 @@
 
     python scripts/control_gallery.py [--out out/control] [--iters N] [--gallery docs/gallery]
 
-Every run is ``--preset demo`` (bundled encoder) on the 1,280-face sphere, seed 0; the pictures are
-the runs' own ``figures/side_by_side.png`` (source | result from two sides, correspondence
-colours), copied to ``docs/gallery/control_*.png``, and ``mideform apply``'s strip.
+Every run is ``--preset demo`` (bundled encoder) on the 1,280-face sphere, seed 0. The pictures,
+``docs/gallery/control_*.png``, are source | result from two sides in correspondence colours, one
+camera for both (so what a constraint holds stays put in the picture), and ``mideform apply``'s
+strip. Finished runs in ``--out`` are reused.
 """
 from __future__ import annotations
 
@@ -17,8 +18,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from mideform.evaluate.metrics import aspect_ratio, chamfer_to_cube
+from mideform.figures import color_renderer, side_by_side
 from mideform.geometry import load_mesh, write_obj
 from mideform.geometry.shapes import cube, icosphere
+from mideform.render.cameras import Camera, framing_distance, with_key_light
 from mideform.render.previews import preview_images, save_png
 from mideform.render.renderer import Renderer
 from mideform.replay import apply_run
@@ -47,10 +50,14 @@ def main():
     settings = dict(preset="demo", seed=0, progress=False, resume=True, **({"iters": a.iters} if a.iters else {}))
     numbers = {}
 
+    colours = color_renderer(V0, F, res=256)
+
     def run(name, prompt, base="a sphere", **options):
         summary = deform(ball, prompt, base, out / name, **settings, **options)
-        shutil.copy(out / name / "figures" / "side_by_side.png", gallery / f"control_{name}.png")
-        return load_mesh(out / name / "result.obj").V, summary
+        V = load_mesh(out / name / "result.obj").V
+        # one camera for source and result, so that what a constraint holds is seen to stay
+        save_png(gallery / f"control_{name}.png", side_by_side(colours, V0, V, azimuths=(30.0, 120.0), same_frame=True))
+        return V, summary
 
     V, _ = run("anchors", "a tall sphere", anchors="box:-2,-2,-2,2,-0.6,2")
     held = V0[:, 1] <= -0.6
@@ -77,7 +84,8 @@ def main():
     numbers["strength_5120_faces"] = {"solve_ms": [round(1000 * t, 2) for t in r5["solve_s"]]}
 
     Vc, Fc = cube(3)
-    picture = preview_images(Renderer(Vc, Fc, res=224, spp=16), Vc, names=("front",))["front"]
+    view = with_key_light(Camera(25.0, 35.0, framing_distance(1.0, 40.0, margin=1.5), 40.0))  # a three-quarter view
+    picture = preview_images(Renderer(Vc, Fc, res=224, spp=16), Vc, cameras={"cube": view})["cube"]
     save_png(out / "cube.png", picture)
     shutil.copy(out / "cube.png", gallery / "control_cube_picture.png")
     V, _ = run("image", None, None, image_prompt=str(out / "cube.png"))
