@@ -301,3 +301,25 @@ def test_a_sweep_manifest_takes_the_control_options(tmp_path, ball):
     assert a.problem is None and a.options["prompt"] == ("a cube", "a cone") and a.options["prompt_weights"] == (1.0, 2.0)
     assert b.problem is None and b.options["anchors"] == str((tmp_path / "top.txt").resolve())
     assert a.variant == "weighted" and b.variant == "region-anchors-sym-x"
+
+
+def test_apply_of_a_run_made_from_arrays_uses_the_runs_own_source_copy(tmp_path):
+    V, F = icosphere(2)
+    deform((V, F), "a cube", "a sphere", tmp_path / "r", **TINY)
+    apply_run(tmp_path / "r", [0.0, 1.0], tmp_path / "a.obj", images=False)
+    np.testing.assert_allclose(load_mesh(tmp_path / "a_s0.obj").V, V, atol=1e-6)
+    np.testing.assert_allclose(load_mesh(tmp_path / "a_s1.obj").V, load_mesh(tmp_path / "r" / "result.obj").V, atol=1e-6)
+
+
+def test_the_command_line_and_the_python_api_take_the_control_options():
+    import mideform
+    from mideform.cli import _parser
+    from mideform.config import config_overrides
+
+    args = _parser().parse_args(["deform", "m.obj", "--prompt", "a cube", "--prompt", "a cone", "--prompt-weights",
+                                 "1,2", "--image-prompt", "p.png", "--symmetry", "z", "--anchors", "a.txt",
+                                 "--region", "box:0,0,0,1,1,1"])
+    o = config_overrides(args)
+    assert o["prompt"] == ("a cube", "a cone") and o["prompt_weights"] == (1.0, 2.0) and o["image_prompt"] == ("p.png",)
+    assert (o["symmetry"], o["anchors"], o["region"]) == ("z", "a.txt", "box:0,0,0,1,1,1")
+    assert mideform.apply is apply_run and mideform.deform is deform

@@ -241,3 +241,34 @@ def test_cosine_lights_cover_the_hemisphere_as_the_reference():
     assert np.mean(cos**2) == pytest.approx(0.5, abs=0.02) and np.mean(cos) == pytest.approx(2 / 3, abs=0.02)
     cap = sample_cameras(np.random.default_rng(0), 2000)
     assert min(np.dot(c.light_dir, view(c)) for c in cap) >= np.cos(np.radians(30)) - 1e-9
+
+
+def test_an_inward_facing_mesh_gets_correct_silhouette_gradients(sphere):
+    """Faces turned inwards (a negative volume) render the same image; the projective integrator's
+    silhouette gradient depends on the orientation, so the renderer turns them outwards first."""
+    V, F = sphere
+    inward = F[:, ::-1].copy()
+    r = Renderer(V, inward, scene=SILHOUETTE, res=RES, spp=64, sppp=64)
+    D = torch.tensor(V * [0.3, 0, 0] + [0, 0.1, 0], dtype=torch.float32)
+    ad, fd = directional_derivatives(r, V, D)
+    assert ad == pytest.approx(fd, rel=0.1)
+    outward = Renderer(V, F, scene=SILHOUETTE, res=RES, spp=16, sppp=16)
+    inner = Renderer(V, inward, scene=SILHOUETTE, res=RES, spp=16, sppp=16)
+    Vt, g = torch.tensor(V, dtype=torch.float32), weights()
+    np.testing.assert_allclose(inner.backward(Vt, CAM, g, seed=2).numpy(), outward.backward(Vt, CAM, g, seed=2).numpy(),
+                               rtol=1e-5, atol=1e-3)
+
+
+def test_outward_faces_makes_every_closed_part_enclose_a_positive_volume():
+    from mideform.geometry.orientation import outward_faces, signed_volumes
+
+    V1, F1 = icosphere(1)
+    V = np.vstack([V1, V1 + [3.0, 0, 0]])
+    F = np.vstack([F1[:, ::-1], F1 + len(V1)])  # the first part inwards, the second outwards
+    F[::7] = F[::7, ::-1]  # and some faces of each flipped against their neighbours
+    out = outward_faces(V, F)
+    assert sorted(map(tuple, np.sort(out, axis=1))) == sorted(map(tuple, np.sort(F, axis=1)))  # same triangles
+    parts = np.r_[np.zeros(len(F1), int), np.ones(len(F1), int)]
+    expected = signed_volumes(V1, F1, np.zeros(len(F1), int))[0]
+    np.testing.assert_allclose(signed_volumes(V, out, parts), [expected, expected], rtol=1e-12)
+    assert expected > 0

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..geometry.orientation import outward_faces
 from .backend import mitsuba
 from .backgrounds import random_background
 from .cameras import Camera
@@ -61,7 +62,8 @@ class Renderer:
         self.scene_path = Path(scene) if scene is not None else DEFAULT_SCENE
         check_scene_xml(self.scene_path)
         V = np.asarray(V, dtype=np.float32)
-        F = np.asarray(F, dtype=np.uint32)
+        # faces turned outwards: the projective integrator's silhouette gradients depend on it
+        F = outward_faces(V, F).astype(np.uint32)
         self.n_verts = len(V)
         with tempfile.TemporaryDirectory(prefix="mideform-") as tmp:
             ply = os.path.join(tmp, "mesh.ply")
