@@ -4,8 +4,9 @@
 user input raises ``MeshError`` with one line that says what is wrong and what to do; input files
 are only ever read, outputs are written atomically. The names here are the public API, one module
 per concept: ``mesh`` (loading), ``obj_off`` and ``ply`` (the readers), ``report``, ``normalization``,
-``writers`` and ``errors``. ``jacobians``, ``poisson`` (which needs cholespy) and ``shapes`` are not
-re-exported: import them from their modules.
+``writers`` and ``errors``. ``jacobians``, ``poisson`` (which needs cholespy), ``shapes``,
+``selection`` (--region, --anchors), ``symmetry`` and ``orientation`` are not re-exported: import
+them from their modules.
 """
 from .errors import MeshError
 from .mesh import LoadedMesh, load_mesh, mesh_from_arrays
