@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from ..geometry.normalization import up_rotation
-from ..geometry.selection import region_constraint, select_vertices
+from ..geometry.selection import SelectionError, region_constraint, select_vertices
 from ..geometry.symmetry import mirror_pairs, reflection, symmetrize
 
 __all__ = ["Constraints", "constraints_for"]
@@ -73,7 +73,5 @@ def constraints_for(cfg, loaded, transform) -> Constraints:
 
 
 def _no_free(cfg):
-    from ..geometry.selection import SelectionError
-
     what = " and ".join(f"--{k} {getattr(cfg, k)}" for k in ("region", "anchors") if getattr(cfg, k))
     return SelectionError(f"{what} hold every vertex; nothing is left to deform")

@@ -25,10 +25,10 @@ from ..guidance.losses import (
     sample_tokens,
     view_consistency_loss,
 )
+from ..guidance.targets import ImageTargets
 from ..render.colour import linear_to_srgb
 from ..render.differentiable import render_views
 from ..render.renderer import Renderer
-from ..guidance.targets import ImageTargets
 from .constraints import Constraints
 from .parameterization import make_parameterization
 from .schedule import step_size
@@ -36,13 +36,13 @@ from .views import Views, iteration_views
 
 __all__ = ["Deformation", "StepResult", "STAGES"]
 
+STAGES = ("poisson", "render_fwd", "render_bwd", "encoder_fwd", "encoder_bwd", "vc_features", "optimizer", "other")
+
 
 def _batch(images, size: int) -> torch.Tensor:
     """Pictures [(3,H,W)] resized to the encoder's input, (k,3,size,size)."""
     return torch.cat([torch.nn.functional.interpolate(im[None], size=(size, size), mode="bilinear",
                                                       antialias=True, align_corners=False) for im in images])
-
-STAGES = ("poisson", "render_fwd", "render_bwd", "encoder_fwd", "encoder_bwd", "vc_features", "optimizer", "other")
 
 
 @dataclass
@@ -173,14 +173,14 @@ class Deformation:
         """Σ wₖ·ΔCLIPₖ / Σ wₖ over the targets with a direction. Text targets run text to text
         (from the base prompt); pictures run image to image, from ``--base-image`` or from the
         source's render in each view (a text base would measure CLIP's image-text gap instead)."""
-        order = "normalized" if self.cfg.delta_order == "normalized" else None
+        normalize_first = self.cfg.delta_order == "normalized"
         terms, w = [], []
         for k in self._directional:
             if k < self.n_text:
                 start = self.base_emb
             else:
                 start = self.base_image_emb if self.base_image_emb is not None else src_emb
-            terms.append(delta_clip_loss(emb, src_emb, self.target_embs[k], start, normalize_first=order is not None))
+            terms.append(delta_clip_loss(emb, src_emb, self.target_embs[k], start, normalize_first=normalize_first))
             w.append(self.weights[k])
         w = torch.stack(w)
         return (w * torch.stack(terms)).sum() / w.sum()

@@ -28,7 +28,7 @@ class JacobianField:
     def __init__(self, solver: PoissonSolver, V0: torch.Tensor, constraints: Constraints | None = None):
         self.solver, self.V0 = solver, V0
         self.constraints = constraints or Constraints.none(solver.n_verts, solver.n_faces)
-        self._free = torch.from_numpy(self.constraints.free_faces)
+        self._free = _free_faces(self.constraints)
         self.source_jacobians = solver.source_jacobians(torch.float32)
         self.parameter = self.source_jacobians.clone().requires_grad_(True)
 
@@ -37,11 +37,12 @@ class JacobianField:
         V = self.solver.solve(self.parameter)
         if self.constraints.pair is None:
             return V
-        return self.V0.to(V.dtype) + self.constraints.symmetric(V - self.V0.to(V.dtype))
+        V0 = self.V0.to(V.dtype)
+        return V0 + self.constraints.symmetric(V - V0)
 
     def jacobians(self, V: torch.Tensor) -> torch.Tensor:
         """The Jacobians of the free faces, (k,3,3) (V is not needed)."""
-        return self.parameter if bool(self._free.all()) else self.parameter[self._free]
+        return self.parameter if self._free is None else self.parameter[self._free]
 
     def vertices_at(self, parameter: torch.Tensor, strength: float) -> np.ndarray:
         """(n,3) float64: the mesh solved from J₀ + s·(J − J₀), J = parameter (m,3,3)."""
@@ -58,7 +59,7 @@ class VertexOffsets:
         self.V0 = V0
         self.n_faces = solver.n_faces
         self.constraints = constraints or Constraints.none(solver.n_verts, solver.n_faces)
-        self._free = torch.from_numpy(self.constraints.free_faces)
+        self._free = _free_faces(self.constraints)
         self._moves = torch.from_numpy(~self.constraints.fixed)[:, None]
         self.source_jacobians = solver.source_jacobians(torch.float32)
         self.parameter = torch.zeros_like(V0).requires_grad_(True)
@@ -73,7 +74,7 @@ class VertexOffsets:
     def jacobians(self, V: torch.Tensor) -> torch.Tensor:
         """Per-face gradients of V on the free faces, (k,3,3)."""
         J = unstack(torch.sparse.mm(self._G, V), self.n_faces)
-        return J if bool(self._free.all()) else J[self._free]
+        return J if self._free is None else J[self._free]
 
     def vertices_at(self, parameter: torch.Tensor, strength: float) -> np.ndarray:
         """(n,3) float64: V₀ + s·D, D = parameter (n,3)."""
@@ -95,6 +96,12 @@ def make_parameterization(kind: str, V0, F, constraints: Constraints | None = No
     fixed = None if constraints is None else constraints.fixed
     solver = PoissonSolver(V0, F, fixed=fixed)
     return PARAMETERIZATIONS[kind](solver, torch.tensor(np.asarray(V0), dtype=torch.float32), constraints)
+
+
+def _free_faces(constraints: Constraints) -> torch.Tensor | None:
+    """The free faces as a (m,) bool tensor for indexing, or None when every face is free."""
+    free = constraints.free_faces
+    return None if free.all() else torch.from_numpy(free)
 
 
 def _sparse_torch(G) -> torch.Tensor:
