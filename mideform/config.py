@@ -112,7 +112,13 @@ class DeformConfig:
     vc_views: int = option(2, "views per iteration that get tokens (0: all), chosen as close pairs", low=0,
                            not_values=((1, "view consistency compares views, use 0 (all) or >= 2"),))
     vc_every: int = option(2, "view consistency every N iterations (the token pass is the costliest stage)", low=1)
+    vc_max_vertices: int = option(5000, "view consistency compares at most this many vertices, a fixed random subset "
+                                        "(0: all; the reference uses all)", low=0)
     seed: int = option(0, "seed of the random views")
+    device: str = option("auto", "where to render and run the encoder: cuda when torch and Mitsuba both have a CUDA "
+                                 "device (auto), or cpu / cuda", choices=("auto", "cpu", "cuda"))
+    precision: str = option("auto", "the encoder's arithmetic: bf16 on a CPU with native bfloat16, fp16 on CUDA (as the "
+                                    "reference's CLIP), else fp32 (auto)", choices=("auto", "fp32", "bf16", "fp16"))
     scene: str | None = option(None, "Mitsuba scene XML to render with (none: scenes/default.xml)")
     snapshot_every: int = option(50, "write a snapshot mesh every N iterations", low=1)
     checkpoint_every: int = option(25, "write a checkpoint every N iterations", low=1)

@@ -116,11 +116,13 @@ def _prepare_out(out: Path, identity: dict, resume: bool) -> bool:
 
 
 def _comparable(config: dict) -> dict:
-    """A config as config.json holds it (lists, not tuples; one prompt as a list of one)."""
+    """A config as config.json holds it (lists, not tuples; one prompt as a list of one), less
+    the device: a run may be resumed on another machine."""
     try:
         config = DeformConfig(**config).to_dict()
     except TypeError:  # a setting this version does not know: compared as it is
         pass
+    config = {k: v for k, v in config.items() if k != "device"}
     return json.loads(json.dumps(config))
 
 
@@ -286,7 +288,7 @@ def _save_checkpoint(run: _Run) -> None:
 
 def _current_vertices(deformation: Deformation) -> np.ndarray:
     with torch.no_grad():
-        V = deformation.vertices().double().numpy()
+        V = deformation.vertices().detach().double().cpu().numpy()
     if not np.isfinite(V).all():  # cannot happen after a rolled-back step; never write it
         raise RuntimeError("the deformed mesh has non-finite vertices; not written")
     return V
@@ -322,20 +324,20 @@ def _finish(run: _Run, images: bool, exr: bool = False, interrupted: bool = Fals
     """The outputs of a run so far: meshes, renders, figures and summary.json; returns the summary."""
     d, cfg, loaded = run.deformation, run.cfg, run.loaded
     V_res = _current_vertices(d)
-    V_src = d.V0.double().numpy()
+    V_src = d.V0.double().cpu().numpy()
     paths = write_mesh_outputs(run.out, loaded, run.transform, V_src, V_res)
     for name, best in run.best.items():
         paths[f"best_{name}"] = run.out / f"best_{name}.obj"
-        write_result_mesh(paths[f"best_{name}"], loaded, _in_input_frame(run, best["V"].double().numpy()))
+        write_result_mesh(paths[f"best_{name}"], loaded, _in_input_frame(run, best["V"].double().cpu().numpy()))
     if images:
         for name, img in preview_images(d.renderer, V_res).items():
             save_png(run.out / "renders" / f"result_{name}.png", img)
-        for name, img in preview_images(d.renderer, d.V0.numpy()).items():
+        for name, img in preview_images(d.renderer, d.V0.cpu().numpy()).items():
             save_png(run.out / "renders" / f"source_{name}.png", img)
         snapshots = [V for _, V in run.snapshots][-FIGURE_SNAPSHOTS:]
         write_figures(run.out, V_src, V_res, loaded.F, snapshots, run.rows, res=max(96, min(256, 2 * cfg.res)))
     if exr:
-        for who, V in (("result", V_res), ("source", d.V0.numpy())):
+        for who, V in (("result", V_res), ("source", d.V0.cpu().numpy())):
             for name, layers in preview_layers(d.renderer, V).items():
                 save_exr(run.out / "renders" / f"{who}_{name}.exr", layers)
     rows = run.rows

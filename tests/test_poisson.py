@@ -155,7 +155,8 @@ def test_parts_of_a_flat_mesh_keep_their_centroids():
     s = PoissonSolver(V, F)
     assert s.n_components == 2 and not s.parts_move_together and s.part_fit_condition > 1e6
     X = s.forward_numpy(np.einsum("cd,fdk->fck", np.diag([2.0, 2.0, 1.0]), s.J0))
-    np.testing.assert_allclose(s._P @ X, s._P @ V, atol=1e-12)
+    for part in range(2):  # each part's centroid stays where it was
+        np.testing.assert_allclose(X[s.labels == part].mean(0), V[s.labels == part].mean(0), atol=1e-12)
 
 
 def _top_cap(V, height=0.5):

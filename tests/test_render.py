@@ -88,7 +88,7 @@ def test_visibility_and_projection(sphere):
     V, F = sphere
     r = Renderer(V, F, scene=SILHOUETTE, res=64, spp=4)
     cam = Camera(0.0, 0.0, 3.0, 45.0)  # looking down -z from +z
-    visible, uv = r.visibility(V, cam)
+    visible, uv = (x.numpy() for x in r.visibility(V, cam))
     # a vertex is visible iff it faces the camera (convex), up to grazing ones
     facing = (V * (cam.origin - V)).sum(1) > 0.05
     back = (V * (cam.origin - V)).sum(1) < -0.3  # facets lie inside the sphere: grazing ones can be seen

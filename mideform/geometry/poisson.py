@@ -24,6 +24,8 @@ always keeps its source centroid (A does not move it).
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import scipy.sparse as sp
 import torch
@@ -53,15 +55,19 @@ class PoissonSolver:
     symmetric positive definite. A component with a fixed vertex is held by it: no pin, no
     centring. Each other component has one pinned vertex and is re-centred (module docstring).
 
-    Use ``solver.solve(J)`` with J a (m,3,3) torch tensor (any float dtype, any device; the
-    solve runs in float64 on the CPU) to get V (n,3) with the dtype/device of J;
-    differentiable, the backward pass reuses the factor. J = J₀ gives V₀ exactly.
+    device : where the factor and every operator live (default cpu); cholespy is built from
+        tensors on it, so a CUDA solver solves on the GPU.
+
+    Use ``solver.solve(J)`` with J a (m,3,3) torch tensor (any float dtype; the solve runs in
+    float64 on the solver's device) to get V (n,3) with the dtype/device of J; differentiable,
+    the backward pass reuses the factor. J = J₀ gives V₀ exactly.
     """
 
-    def __init__(self, V: np.ndarray, F: np.ndarray, fixed: np.ndarray | None = None):
+    def __init__(self, V: np.ndarray, F: np.ndarray, fixed: np.ndarray | None = None, device=None):
         V = np.asarray(V, dtype=np.float64)
         F = np.asarray(F, dtype=np.int64)
         self.V0 = V
+        self.device = dev = torch.device(device or "cpu")
         self.n_verts, self.n_faces = len(V), len(F)
         self.fixed = np.zeros(self.n_verts, bool) if fixed is None else np.asarray(fixed, bool).copy()
         if self.fixed.shape != (self.n_verts,):
@@ -89,8 +95,10 @@ class PoissonSolver:
         keep[self.pins] = 0.0
         K = sp.diags(keep)
         Lp = (K @ L @ K + sp.diags(1.0 - keep)).tocoo()
+        # cholespy's solver lives on the device of the arrays it is built from (CPU or CUDA)
         self._factor = CholeskySolverD(
-            self.n_verts, Lp.row.astype(np.int32), Lp.col.astype(np.int32), Lp.data.copy(), MatrixType.COO
+            self.n_verts, *(torch.from_numpy(a).to(dev) for a in (Lp.row.astype(np.int32), Lp.col.astype(np.int32),
+                                                                 Lp.data.copy())), MatrixType.COO
         )
         # Right-hand side as one sparse operator on the flat J (9m,) in its own [f, c, k] memory
         # order, giving the flat (3n,) rhs [v, c]: no transposes or copies per call (measured
@@ -100,16 +108,18 @@ class PoissonSolver:
         rows = (3 * A.row[:, None] + np.arange(3)).ravel()  # (v, c)
         cols = (9 * f[:, None] + 3 * np.arange(3) + k[:, None]).ravel()  # (f, c, k)
         vals = np.repeat(A.data, 3)
-        self.rhs_op = sp.csr_matrix((vals, (rows, cols)), shape=(3 * self.n_verts, 9 * self.n_faces))
-        self._rhs_op_T = self.rhs_op.T.tocsr()
-        # per-component centring of the free components as two sparse products: means = P X,
-        # broadcast = S means (S P is symmetric, so the centring is self-adjoint)
+        rhs_op = sp.csr_matrix((vals, (rows, cols)), shape=(3 * self.n_verts, 9 * self.n_faces))
+        self._rhs_op, self._rhs_op_T = _csr(rhs_op, dev), _csr(rhs_op.T.tocsr(), dev)
+        # per-component centring of the free components: subtract each one's vertex mean
+        # (self-adjoint, so the backward pass applies the same map to the gradient)
+        counts = np.bincount(self.labels, minlength=self.n_components).astype(np.float64)
         onehot = sp.csr_matrix((np.ones(self.n_verts), (np.arange(self.n_verts), self.labels)))
-        counts = np.asarray(onehot.sum(axis=0)).ravel()
         self.source_centroids = (sp.diags(1.0 / counts) @ onehot.T) @ V
-        self._S = onehot[:, np.flatnonzero(self.centred)]  # (n, free components)
-        self._P = (sp.diags(1.0 / counts[self.centred]) @ self._S.T).tocsr()  # (free components, n)
+        self._labels = torch.from_numpy(self.labels.astype(np.int64)).to(dev)
+        self._centring = torch.from_numpy(self.centred / counts).to(dev)  # (components,) 1/count, 0 if held
         self.J0 = jacobians(self.G, V)
+        self._J0 = torch.from_numpy(self.J0).to(dev)
+        self._V0 = torch.from_numpy(V).to(dev)
         # the part fit: centroids c + A(J) (c0_i - c), A = K(J) M3^-1 (module docstring); only
         # without fixed vertices (those hold their parts where they are)
         self.parts_move_together, self.part_fit_condition = False, None
@@ -118,46 +128,60 @@ class PoissonSolver:
             self.part_fit_condition = float(np.linalg.cond(M3))
             if self.part_fit_condition <= PART_FIT_MAX_CONDITION:
                 self.parts_move_together = True
-                self._M3_inv = np.linalg.inv(M3)
-                self._D = self.source_centroids - V.mean(axis=0)  # (n_components, 3)
+                self._M3_inv = torch.from_numpy(np.linalg.inv(M3)).to(dev)
+                self._D = torch.from_numpy(self.source_centroids - V.mean(axis=0)).to(dev)  # (components, 3)
+                self._areas = torch.from_numpy(self.areas).to(dev)
 
-    # --- raw linear algebra (numpy, float64) ---------------------------------------------
-    def solve_raw(self, rhs: np.ndarray) -> np.ndarray:
-        """L_p⁻¹ rhs with the pinned system. rhs : (n, k) float64 -> (n, k)."""
-        out = np.empty_like(rhs)
-        self._factor.solve(np.ascontiguousarray(rhs), out)
+    # --- the linear map J -> V and its adjoint (float64 tensors on the solver's device) ------
+    def solve_raw(self, rhs: torch.Tensor) -> torch.Tensor:
+        """L_p⁻¹ rhs with the pinned system. rhs : (n, k) float64 on the solver's device -> (n, k)."""
+        out = torch.empty_like(rhs)
+        self._factor.solve(rhs.contiguous(), out)
         return out
 
-    def part_map(self, J: np.ndarray) -> np.ndarray:
+    def _centre(self, X: torch.Tensor) -> torch.Tensor:
+        """X (n,3) less the vertex mean of each free component (held components unchanged)."""
+        means = torch.zeros(self.n_components, X.shape[1], dtype=X.dtype, device=X.device).index_add_(0, self._labels, X)
+        return X - (means * self._centring[:, None])[self._labels]
+
+    def part_map(self, J: torch.Tensor) -> torch.Tensor:
         """The 3×3 map A fitted to the Jacobians J (m,3,3): A = (Σ|f| J_f J₀_fᵀ)(Σ|f| J₀_f J₀_fᵀ)⁻¹."""
-        return np.einsum("f,fck,fdk->cd", self.areas, J, self.J0) @ self._M3_inv
+        return torch.einsum("f,fck,fdk->cd", self._areas, J, self._J0) @ self._M3_inv
 
     def part_centroids(self, J: np.ndarray) -> np.ndarray:
         """Where each part's vertex centroid goes, (n_components, 3), linear in J (m,3,3)
         (the parts held by a fixed vertex are not placed: their rows are the source centroids)."""
         if not self.parts_move_together:
             return self.source_centroids
-        return self.source_centroids + self._D @ (self.part_map(J) - np.eye(3)).T
+        A = self.part_map(torch.as_tensor(np.asarray(J, dtype=np.float64), device=self.device))
+        return self.source_centroids + (self._D @ (A - torch.eye(3, dtype=A.dtype, device=A.device)).T).cpu().numpy()
 
-    def forward_numpy(self, J: np.ndarray) -> np.ndarray:
-        """J : (m,3,3) float64 -> V : (n,3) float64 (no autograd)."""
-        dJ = np.asarray(J, dtype=np.float64) - self.J0
-        u = self.solve_raw((self.rhs_op @ dJ.reshape(-1)).reshape(-1, 3))
-        u -= self._S @ (self._P @ u)
+    def forward(self, J: torch.Tensor) -> torch.Tensor:
+        """J : (m,3,3) float64 tensor on the solver's device -> V : (n,3) float64 (no autograd)."""
+        dJ = J - self._J0
+        u = self.solve_raw((self._rhs_op @ dJ.reshape(-1)).reshape(-1, 3))
+        u = self._centre(u)
         if self.parts_move_together:
-            u += self._S @ (self._D @ self.part_map(dJ).T)
-        return self.V0 + u
+            u = u + (self._D @ self.part_map(dJ).T)[self._labels]
+        return self._V0 + u
 
-    def backward_numpy(self, grad_V: np.ndarray) -> np.ndarray:
-        """Adjoint of the linear map J -> V. grad_V : (n,3) -> grad_J : (m,3,3)."""
-        # the centring X - S P X is self-adjoint (P = S^T / counts): apply it to the gradient
-        g = grad_V - self._S @ (self._P @ grad_V)
+    def backward(self, grad_V: torch.Tensor) -> torch.Tensor:
+        """Adjoint of the linear map J -> V. grad_V : (n,3) float64 -> grad_J : (m,3,3)."""
+        g = self._centre(grad_V)
         grad_J = (self._rhs_op_T @ self.solve_raw(g).reshape(-1)).reshape(self.n_faces, 3, 3)
         if self.parts_move_together:  # through the centroids c0 + D (A − I)ᵀ, A = K M3⁻¹, K = Σ|f| J J₀ᵀ
-            grad_A = (self._S.T @ grad_V).T @ self._D
-            grad_K = grad_A @ self._M3_inv.T
-            grad_J += np.einsum("f,cd,fdk->fck", self.areas, grad_K, self.J0)
+            per_part = torch.zeros(self.n_components, 3, dtype=g.dtype, device=g.device).index_add_(0, self._labels, grad_V)
+            grad_K = (per_part.T @ self._D) @ self._M3_inv.T
+            grad_J = grad_J + torch.einsum("f,cd,fdk->fck", self._areas, grad_K, self._J0)
         return grad_J
+
+    def forward_numpy(self, J: np.ndarray) -> np.ndarray:
+        """``forward`` for an array: J (m,3,3) -> V (n,3) float64 array."""
+        return self.forward(torch.as_tensor(np.asarray(J, dtype=np.float64), device=self.device)).cpu().numpy()
+
+    def backward_numpy(self, grad_V: np.ndarray) -> np.ndarray:
+        """``backward`` for an array: grad_V (n,3) -> grad_J (m,3,3) float64 array."""
+        return self.backward(torch.as_tensor(np.asarray(grad_V, dtype=np.float64), device=self.device)).cpu().numpy()
 
     # --- torch ------------------------------------------------------------------------------
     def solve(self, J: torch.Tensor) -> torch.Tensor:
@@ -167,18 +191,27 @@ class PoissonSolver:
         return _PoissonFunction.apply(J, self)
 
     def source_jacobians(self, dtype=torch.float32, device=None) -> torch.Tensor:
-        """J₀ = G V₀ of the source mesh, (m,3,3)."""
-        return torch.as_tensor(self.J0, dtype=dtype, device=device)
+        """J₀ = G V₀ of the source mesh, (m,3,3) (on the solver's device by default)."""
+        return torch.as_tensor(self.J0, dtype=dtype, device=device or self.device)
 
 
 class _PoissonFunction(torch.autograd.Function):
+    # float64 on the solver's device (a no-op move when J is already there)
     @staticmethod
     def forward(ctx, J, solver):
         ctx.solver = solver
-        V = solver.forward_numpy(J.detach().cpu().numpy())
-        return torch.from_numpy(V).to(dtype=J.dtype, device=J.device)
+        V = solver.forward(J.detach().to(dtype=torch.float64, device=solver.device))
+        return V.to(dtype=J.dtype, device=J.device)
 
     @staticmethod
     def backward(ctx, grad_V):
-        g = ctx.solver.backward_numpy(grad_V.detach().cpu().double().numpy())
-        return torch.from_numpy(g).to(dtype=grad_V.dtype, device=grad_V.device), None
+        g = ctx.solver.backward(grad_V.detach().to(dtype=torch.float64, device=ctx.solver.device))
+        return g.to(dtype=grad_V.dtype, device=grad_V.device), None
+
+
+def _csr(A, device) -> torch.Tensor:
+    """A scipy CSR matrix as a float64 torch sparse CSR tensor on ``device``."""
+    with warnings.catch_warnings():  # "Sparse CSR tensor support is in beta state"
+        warnings.simplefilter("ignore", UserWarning)
+        return torch.sparse_csr_tensor(torch.from_numpy(A.indptr.astype(np.int64)), torch.from_numpy(A.indices.astype(np.int64)),
+                                       torch.from_numpy(A.data), A.shape, check_invariants=False).to(device)

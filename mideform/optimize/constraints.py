@@ -42,7 +42,7 @@ class Constraints:
         """Displacements u (n,3) made mirror-symmetric (unchanged without ``--symmetry``)."""
         if self.pair is None:
             return u
-        return symmetrize(u, torch.from_numpy(self.pair), torch.as_tensor(self.R, dtype=u.dtype))
+        return symmetrize(u, torch.from_numpy(self.pair).to(u.device), torch.as_tensor(self.R, dtype=u.dtype, device=u.device))
 
     def report(self) -> dict:
         """For summary.json: how many vertices are held, faces free, vertices paired."""

@@ -9,6 +9,7 @@ Poisson solve's prefactored backward.
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import time
 from dataclasses import dataclass
@@ -26,6 +27,7 @@ from ..guidance.losses import (
     view_consistency_loss,
 )
 from ..guidance.targets import ImageTargets
+from ..render.backend import resolve_device
 from ..render.colour import linear_to_srgb
 from ..render.differentiable import render_views
 from ..render.renderer import Renderer
@@ -34,9 +36,20 @@ from .parameterization import make_parameterization
 from .schedule import step_size
 from .views import Views, iteration_views
 
-__all__ = ["Deformation", "StepResult", "STAGES"]
+__all__ = ["Deformation", "StepResult", "STAGES", "encoder_precision"]
 
 STAGES = ("poisson", "render_fwd", "render_bwd", "encoder_fwd", "encoder_bwd", "vc_features", "optimizer", "other")
+
+
+def encoder_precision(requested: str, device: str) -> str:
+    """The encoder arithmetic for ``--precision requested`` on ``device``: auto is fp16 on CUDA
+    (the reference runs CLIP in half precision there), bf16 on a CPU with native bfloat16
+    (AVX-512 BF16 or AMX; about twice as fast as fp32 there), else fp32."""
+    if requested != "auto":
+        return requested
+    if device == "cuda":
+        return "fp16"
+    return "bf16" if torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported() else "fp32"
 
 
 def _batch(images, size: int) -> torch.Tensor:
@@ -88,6 +101,8 @@ class Deformation:
     encoder : a loaded ``Encoder`` (see ``mideform.guidance.encoders``).
     constraints : ``Constraints`` (region, anchors, symmetry), or None for none.
     images : ``ImageTargets`` read from ``--image-prompt`` / ``--base-image`` (None: none).
+    device : "cpu" or "cuda", where every tensor of a step lives and Mitsuba renders (None:
+        ``resolve_device(config.device)``). The encoder is moved there.
 
     Targets are the text prompts then the pictures, weighted by ``config.target_weights``: the
     similarity and directional losses are Σ wₖ·lossₖ over them (the directional one over the
@@ -95,27 +110,40 @@ class Deformation:
     """
 
     def __init__(self, V, F, config: DeformConfig, encoder, constraints: Constraints | None = None,
-                 images: ImageTargets | None = None):
+                 images: ImageTargets | None = None, device: str | None = None):
         self.cfg = cfg = config
-        self.V0 = torch.tensor(np.asarray(V), dtype=torch.float32)
+        self.device_name = device or resolve_device(cfg.device)[0]
+        self.device = dev = torch.device(self.device_name)
+        self.precision = encoder_precision(cfg.precision, self.device_name)
+        self.V0 = torch.tensor(np.asarray(V), dtype=torch.float32, device=dev)
         self.F = np.asarray(F, dtype=np.int64)
-        self.param = make_parameterization(cfg.param, V, F, constraints)
-        self.renderer = Renderer(V, F, scene=cfg.scene, res=cfg.res, spp=cfg.spp, sppp=cfg.sppp)
-        self.encoder = encoder
+        self.param = make_parameterization(cfg.param, V, F, constraints, device=dev)
+        kw = dict(scene=cfg.scene, res=cfg.res, spp=cfg.spp, sppp=cfg.sppp, device=self.device_name)
+        self.renderer = Renderer(V, F, **kw)
+        # the source mesh in a scene of its own: its positions go in once, never rebuilt
+        self.source_renderer = Renderer(V, F, **kw)
+        self.source_renderer.set_positions(self.V0)
+        self.encoder = encoder.to(dev)
         images = images or ImageTargets()
         with torch.no_grad():
             texts = encoder.encode_text(list(cfg.prompt)) if cfg.prompt else None
-            pics = encoder.encode_image(_batch(images.images, encoder.input_size)) if images.images else None
-            self.target_embs = torch.cat([e for e in (texts, pics) if e is not None])  # (k, d)
-            self.base_emb = encoder.encode_text([cfg.base_prompt])[0] if cfg.base_prompt else None
-            self.base_image_emb = (encoder.encode_image(_batch([images.base], encoder.input_size))[0]
+            pics = (encoder.encode_image(_batch([im.to(dev) for im in images.images], encoder.input_size))
+                    if images.images else None)
+            self.target_embs = torch.cat([e for e in (texts, pics) if e is not None]).float()  # (k, d)
+            self.base_emb = encoder.encode_text([cfg.base_prompt])[0].float() if cfg.base_prompt else None
+            self.base_image_emb = (encoder.encode_image(_batch([images.base.to(dev)], encoder.input_size))[0].float()
                                    if images.base is not None else None)
         self.n_text = len(cfg.prompt)
-        self.weights = torch.tensor(cfg.target_weights, dtype=torch.float32)
+        self.weights = torch.tensor(cfg.target_weights, dtype=torch.float32, device=dev)
         # which targets have a direction for ΔCLIP: text ones with a base prompt, and every picture
         has_dir = [self.base_emb is not None] * self.n_text + [True] * (len(self.target_embs) - self.n_text)
-        self._directional = [k for k, d in enumerate(has_dir) if d and self.weights[k] > 0]
-        self.similarities = []  # per target, the last step's mean cosine of the views to it
+        self._directional = [k for k, d in enumerate(has_dir) if d and cfg.target_weights[k] > 0]
+        # view consistency on a fixed random subset of at most vc_max_vertices vertices
+        n = len(self.V0)
+        cap = cfg.vc_max_vertices
+        keep = np.arange(n) if cap == 0 or n <= cap else np.sort(np.random.default_rng(cfg.seed).choice(n, cap, replace=False))
+        self.vc_vertices = torch.from_numpy(keep).to(dev)
+        self.similarities = torch.zeros(0)  # (k,) per target, the last step's mean cosine of the views to it
         self.optimizer = torch.optim.Adam([self.param.parameter], lr=cfg.lr)
         self.lr = cfg.lr
         self.rollbacks = 0
@@ -133,41 +161,54 @@ class Deformation:
     def losses(self, V: torch.Tensor, views: Views, timer: _Timer) -> dict[str, torch.Tensor]:
         """The loss terms of vertices V (n,3) seen from ``views``: {name: scalar tensor}."""
         cfg, enc = self.cfg, self.encoder
-        Vd = V.detach()
         timer.lap("other")
         images = render_views(self.renderer, V, views.cameras, views.backgrounds, views.seeds, self._render_times)
         use_delta = bool(self._directional) and cfg.w_delta > 0
         with torch.no_grad():
-            srcs = render_views(self.renderer, self.V0, views.cameras, views.backgrounds, views.seeds) if use_delta else None
+            srcs = (render_views(self.source_renderer, self.V0, views.cameras, views.backgrounds, views.seeds)
+                    if use_delta else None)
         timer.lap("render_fwd")
         xin = linear_to_srgb(images.permute(0, 3, 1, 2))  # (b,3,H,W)
         losses = {}
         sel, tokens, emb = list(views.vc_views), None, None
-        if sel and cfg.vc_stride == enc.patch_size and len(sel) == len(views):
-            emb, tokens = enc.encode_image_and_tokens(xin, cfg.vc_stride)  # one pass for both
-        if emb is None:
-            emb = enc.encode_image(xin)
+        with self._autocast():
+            if sel and cfg.vc_stride == enc.patch_size and len(sel) == len(views):
+                emb, tokens = enc.encode_image_and_tokens(xin, cfg.vc_stride)  # one pass for both
+            if emb is None:
+                emb = enc.encode_image(xin)
+            if use_delta:
+                with torch.no_grad():
+                    src_emb = enc.encode_image(linear_to_srgb(srcs.permute(0, 3, 1, 2))).float()
+        emb = emb.float()
         per_target = torch.stack([clip_loss(emb, t) for t in self.target_embs])  # (k,)
-        self.similarities = (-per_target.detach()).tolist()
+        self.similarities = -per_target.detach()
         losses["clip"] = (self.weights * per_target).sum()
         if use_delta:
-            with torch.no_grad():
-                src_emb = enc.encode_image(linear_to_srgb(srcs.permute(0, 3, 1, 2)))
             losses["delta_clip"] = self._delta(emb, src_emb)
         losses["identity"] = identity_loss(self.param.jacobians(V))
         timer.lap("encoder_fwd")
         if sel:
-            tokens = enc.patch_tokens(xin[sel], cfg.vc_stride) if tokens is None else tokens[sel]
+            with self._autocast():
+                tokens = enc.patch_tokens(xin[sel], cfg.vc_stride) if tokens is None else tokens[sel]
+            tokens = tokens.float()
+        if sel:
             timer.lap("encoder_fwd")  # the token pass is encoder time; visibility and sampling below
+            Vd, keep = V.detach(), self.vc_vertices
             feats, vis = [], []
             for k, i in enumerate(sel):
-                visible, uv = self.renderer.visibility(Vd.numpy(), views.cameras[i])
-                feats.append(sample_tokens(tokens[k], torch.from_numpy(uv).float(), cfg.res, enc.patch_size,
-                                           cfg.vc_stride, enc.input_size))
-                vis.append(visible)
+                visible, uv = self.renderer.visibility(Vd, views.cameras[i])
+                feats.append(sample_tokens(tokens[k], uv[keep], cfg.res, enc.patch_size, cfg.vc_stride, enc.input_size))
+                vis.append(visible[keep])
             losses["view_consistency"] = view_consistency_loss(feats, vis, list(views.vc_pairs))
             timer.lap("vc_features")
         return losses
+
+    def _autocast(self):
+        """The encoder's arithmetic (``precision``): autocast to bf16 / fp16, or nothing for fp32."""
+        if self.precision == "fp32":
+            return contextlib.nullcontext()
+        dtype = torch.bfloat16 if self.precision == "bf16" else torch.float16
+        return torch.autocast(self.device.type, dtype=dtype)
 
     def _delta(self, emb: torch.Tensor, src_emb: torch.Tensor) -> torch.Tensor:
         """Σ wₖ·ΔCLIPₖ / Σ wₖ over the targets with a direction. Text targets run text to text
@@ -199,7 +240,10 @@ class Deformation:
         weights = loss_weights(self.cfg)
         total = sum(weights[k] * v for k, v in losses.items())
         losses["total"] = total
-        values = {k: float(v.detach()) for k, v in losses.items()}
+        # one read from the device for every logged number
+        numbers = torch.cat([torch.stack([v.detach().float() for v in losses.values()]), self.similarities]).tolist()
+        values = dict(zip(losses, numbers))
+        similarities = numbers[len(losses):]
         if not np.isfinite(values["total"]):
             return self._reject(t, values, timer, "loss")
         self.optimizer.zero_grad(set_to_none=True)
@@ -221,20 +265,19 @@ class Deformation:
         timer.charge("render_bwd", render_bwd)
         timer.charge("poisson", end - t_V)
         param = self.param.parameter
-        if not torch.isfinite(param.grad).all():
-            return self._reject(t, values, timer, "gradient", Vd)
         saved = (param.detach().clone(), copy.deepcopy(self.optimizer.state_dict()))
         self.optimizer.step()
         timer.lap("optimizer")
-        with torch.no_grad():
-            ok = torch.isfinite(param).all() and torch.isfinite(self.vertices()).all()
+        with torch.no_grad():  # one read: is the gradient, the parameter, the mesh finite
+            grad_ok, param_ok, mesh_ok = torch.stack([torch.isfinite(param.grad).all(), torch.isfinite(param).all(),
+                                                      torch.isfinite(self.vertices()).all()]).tolist()
         timer.lap("poisson")
-        if not ok:
+        if not (grad_ok and param_ok and mesh_ok):
             with torch.no_grad():
                 param.copy_(saved[0])
             self.optimizer.load_state_dict(saved[1])
-            return self._reject(t, values, timer, "parameters", Vd)
-        return StepResult(t, values, dict(timer.times), False, self.lr_at(t), Vd, list(self.similarities))
+            return self._reject(t, values, timer, "gradient" if not grad_ok else "parameters", Vd)
+        return StepResult(t, values, dict(timer.times), False, self.lr_at(t), Vd, similarities)
 
     def _reject(self, t, values, timer, what, V=None) -> StepResult:
         """A non-finite step: nothing is applied, the step size is halved."""

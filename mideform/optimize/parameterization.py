@@ -28,7 +28,7 @@ class JacobianField:
     def __init__(self, solver: PoissonSolver, V0: torch.Tensor, constraints: Constraints | None = None):
         self.solver, self.V0 = solver, V0
         self.constraints = constraints or Constraints.none(solver.n_verts, solver.n_faces)
-        self._free = _free_faces(self.constraints)
+        self._free = _free_faces(self.constraints, V0.device)
         self.source_jacobians = solver.source_jacobians(torch.float32)
         self.parameter = self.source_jacobians.clone().requires_grad_(True)
 
@@ -47,7 +47,7 @@ class JacobianField:
     def vertices_at(self, parameter: torch.Tensor, strength: float) -> np.ndarray:
         """(n,3) float64: the mesh solved from J₀ + s·(J − J₀), J = parameter (m,3,3)."""
         J0 = self.solver.J0
-        V = self.solver.forward_numpy(J0 + strength * (parameter.detach().double().numpy() - J0))
+        V = self.solver.forward_numpy(J0 + strength * (parameter.detach().double().cpu().numpy() - J0))
         V0 = self.solver.V0
         return V0 + self.constraints.symmetric(torch.from_numpy(V - V0)).numpy()
 
@@ -59,11 +59,11 @@ class VertexOffsets:
         self.V0 = V0
         self.n_faces = solver.n_faces
         self.constraints = constraints or Constraints.none(solver.n_verts, solver.n_faces)
-        self._free = _free_faces(self.constraints)
-        self._moves = torch.from_numpy(~self.constraints.fixed)[:, None]
+        self._free = _free_faces(self.constraints, V0.device)
+        self._moves = torch.from_numpy(~self.constraints.fixed)[:, None].to(V0.device)
         self.source_jacobians = solver.source_jacobians(torch.float32)
         self.parameter = torch.zeros_like(V0).requires_grad_(True)
-        self._G = _sparse_torch(solver.G)
+        self._G = _sparse_torch(solver.G).to(V0.device)
 
     def _offsets(self, D: torch.Tensor) -> torch.Tensor:
         return self.constraints.symmetric(D * self._moves) if self.constraints.active else D
@@ -79,29 +79,31 @@ class VertexOffsets:
     def vertices_at(self, parameter: torch.Tensor, strength: float) -> np.ndarray:
         """(n,3) float64: V₀ + s·D, D = parameter (n,3)."""
         D = self._offsets(parameter.detach().double())
-        return self.V0.double().numpy() + strength * D.numpy()
+        return (self.V0.double() + strength * D).cpu().numpy()
 
 
 PARAMETERIZATIONS = {"jacobians": JacobianField, "vertices": VertexOffsets}
 
 
-def make_parameterization(kind: str, V0, F, constraints: Constraints | None = None):
+def make_parameterization(kind: str, V0, F, constraints: Constraints | None = None, device=None):
     """The parameterisation named ``kind`` ("jacobians" or "vertices") of the source mesh.
 
     V0 : (n,3) float array (unit frame); F : (m,3) int; constraints : fixed vertices, free faces,
-    symmetry (none by default). Builds and prefactors the Poisson system once.
+    symmetry (none by default); device : where its tensors and the Poisson solve live (default
+    cpu). Builds and prefactors the Poisson system once.
     """
     if kind not in PARAMETERIZATIONS:
         raise ValueError(f"param={kind!r}: choose one of {', '.join(PARAMETERIZATIONS)}")
     fixed = None if constraints is None else constraints.fixed
-    solver = PoissonSolver(V0, F, fixed=fixed)
-    return PARAMETERIZATIONS[kind](solver, torch.tensor(np.asarray(V0), dtype=torch.float32), constraints)
+    solver = PoissonSolver(V0, F, fixed=fixed, device=device)
+    return PARAMETERIZATIONS[kind](solver, torch.tensor(np.asarray(V0), dtype=torch.float32, device=device), constraints)
 
 
-def _free_faces(constraints: Constraints) -> torch.Tensor | None:
-    """The free faces as a (m,) bool tensor for indexing, or None when every face is free."""
+def _free_faces(constraints: Constraints, device) -> torch.Tensor | None:
+    """The free faces' indices (k,) int64 on ``device`` (no mask to count on the host each step),
+    or None when every face is free."""
     free = constraints.free_faces
-    return None if free.all() else torch.from_numpy(free)
+    return None if free.all() else torch.from_numpy(np.flatnonzero(free)).to(device)
 
 
 def _sparse_torch(G) -> torch.Tensor:

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+import torch
 
 __all__ = ["Camera", "sample_cameras", "fixed_cameras", "FIXED_VIEWS", "look_at", "framing_distance", "with_key_light",
            "FRAMED_MARGIN", "REFERENCE_ELEV_BETA"]
@@ -48,20 +49,22 @@ class Camera:
         """Camera-to-world (4,4), Mitsuba's convention (camera looks along its +z)."""
         return look_at(self.origin, np.asarray(self.target, dtype=np.float64), self.up)
 
-    def project(self, V: np.ndarray, res: int) -> tuple[np.ndarray, np.ndarray]:
+    def project(self, V, res: int):
         """Pixel coordinates and depth of points.
 
-        V : (n,3) -> (uv (n,2) float, x right / y down in pixels of a res×res image; depth (n,)).
+        V : (n,3) array or torch tensor -> (uv (n,2) float, x right / y down in pixels of a
+        res×res image; depth (n,)), of V's kind (a tensor stays on its device).
         """
         M = np.linalg.inv(self.to_world())
-        P = V @ M[:3, :3].T + M[:3, 3]
+        tensor = isinstance(V, torch.Tensor)
+        Vt = V if tensor else torch.as_tensor(np.asarray(V, dtype=np.float64))
+        R, t = (torch.as_tensor(a, dtype=Vt.dtype, device=Vt.device) for a in (M[:3, :3], M[:3, 3]))
+        P = Vt @ R.T + t
         depth = P[:, 2]
         f = 0.5 * res / np.tan(0.5 * np.radians(self.fov))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            # Mitsuba's camera: +x of camera space maps to the left of the image
-            u = 0.5 * res - f * P[:, 0] / depth
-            v = 0.5 * res - f * P[:, 1] / depth
-        return np.stack([u, v], axis=1), depth
+        # Mitsuba's camera: +x of camera space maps to the left of the image (depth 0: inf, no warning)
+        uv = torch.stack([0.5 * res - f * P[:, 0] / depth, 0.5 * res - f * P[:, 1] / depth], dim=1)
+        return (uv, depth) if tensor else (uv.numpy(), depth.numpy())
 
 
 def look_at(origin: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:

@@ -16,4 +16,4 @@ def linear_to_srgb(x: torch.Tensor) -> torch.Tensor:
 def to_uint8(img) -> np.ndarray:
     """(H,W,3) linear float image (tensor or array) -> sRGB uint8."""
     x = linear_to_srgb(torch.as_tensor(img).detach().float())
-    return (x * 255 + 0.5).to(torch.uint8).numpy()
+    return (x * 255 + 0.5).to(torch.uint8).cpu().numpy()

@@ -3,8 +3,9 @@
     images = render_views(renderer, V, cameras, backgrounds, seeds)      # (b,H,W,3)
     loss(images).backward()                                              # V.grad: Σ_views adjoint
 
-Forward renders every view without gradients. Backward runs Mitsuba's adjoint
-(``Renderer.backward``) once per view, with the same seeds, and sums the vertex gradients.
+Forward puts V in the scene once and renders every view without gradients. Backward runs
+Mitsuba's adjoint once per view, with the same seeds, summing the vertex gradients in Dr.Jit
+(``Renderer.backward_current``), and reads them once.
 Rendering is deferred this way because Mitsuba's backward pass re-renders the *current* scene:
 a view's gradient must be taken with that view's camera and background set, after the losses,
 which need all views at once, have given the image gradients.
@@ -41,8 +42,8 @@ class _RenderViews(torch.autograd.Function):
     def forward(ctx, V, renderer, cameras, backgrounds, seeds, times):
         t0 = time.perf_counter()
         Vd = V.detach()
-        with torch.no_grad():
-            images = torch.stack([renderer.render(Vd, c, bg, seed=s) for c, bg, s in zip(cameras, backgrounds, seeds)])
+        renderer.set_positions(Vd)  # once for every view, and for the adjoint below
+        images = torch.stack([renderer.render_current(c, bg, seed=s) for c, bg, s in zip(cameras, backgrounds, seeds)])
         ctx.renderer, ctx.views, ctx.times = renderer, list(zip(cameras, backgrounds, seeds)), times
         ctx.save_for_backward(Vd)
         _add(times, "render_fwd", t0)
@@ -52,9 +53,8 @@ class _RenderViews(torch.autograd.Function):
     def backward(ctx, grad_images):
         t0 = time.perf_counter()
         (Vd,) = ctx.saved_tensors
-        grad_V = torch.zeros_like(Vd, dtype=torch.float32)
-        for i, (c, bg, s) in enumerate(ctx.views):
-            grad_V += ctx.renderer.backward(Vd, c, grad_images[i], bg, seed=s)
+        ctx.renderer.set_positions(Vd)  # a no-op unless other positions were rendered in between
+        grad_V = ctx.renderer.backward_current(ctx.views, grad_images)
         _add(ctx.times, "render_bwd", t0)
         return grad_V.to(dtype=Vd.dtype, device=Vd.device), None, None, None, None, None
 

@@ -48,14 +48,19 @@ class Renderer:
         to use instead, e.g. ``"direct"`` (no silhouette gradients; for benchmarks).
     vertex_colors : optional (n,3) float in [0,1], attached as the mesh attribute ``vertex_color``
         (used by ``scenes/vertex_colors.xml``).
+    device : "cpu" or "cuda" (Mitsuba's ``llvm_ad_rgb`` or ``cuda_ad_rgb``); None: the variant
+        already in use, else cpu. Images, gradients and visibility come back as torch tensors on it.
     """
 
     def __init__(self, V, F, scene=None, res: int = 224, spp: int = 8, sppp: int = 1, integrator=None,
-                 vertex_colors=None):
-        self.mi = mi = mitsuba()
+                 vertex_colors=None, device: str | None = None):
+        self.mi = mi = mitsuba(device)
         import drjit as dr
 
+        from .backend import current_device
+
         self.dr = dr
+        self.device = torch.device(current_device())
         self.res, self.spp, self.sppp = int(res), int(spp), int(sppp)
         if self.res < 1 or self.spp < 1 or self.sppp < 0:
             raise ValueError(f"res={res}, spp={spp}, sppp={sppp}: need res >= 1, spp >= 1, sppp >= 0")
@@ -101,15 +106,41 @@ class Renderer:
         self._depth_integrator = None  # render_layers' aov integrator
         self._key = "mesh.vertex_positions"
         self._channels = self.scene.sensors()[0].film().base_channels_count()  # 4 for an rgba film
+        self._uploaded = None  # the torch tensor whose values the scene's mesh holds (kept alive)
+        self._uploaded_version = None
+        self._pos = None  # the Dr.Jit positions in the scene, gradient-enabled
+        self.uploads = 0  # how many times vertex positions were sent to the scene (benchmarks, tests)
 
-        @dr.wrap(source="torch", target="drjit")
-        def _render(positions, seed):
-            self.params[self._key] = mi.Float(dr.ravel(positions))
-            self.params.update()
-            kw = {} if self.integrator is None else {"integrator": self.integrator}
-            return mi.render(self.scene, self.params, seed=seed, seed_grad=seed + 1, **kw)
+    # --- vertex positions ----------------------------------------------------------------------
+    def set_positions(self, V) -> None:
+        """Put vertices V (n,3) (torch tensor or array) into the scene, unless it holds them already.
 
-        self._render = _render
+        One upload (and one rebuild of the ray-tracing structure) serves every render, adjoint and
+        visibility query of these positions: a step uploads once. The tensor is kept, so that its
+        memory cannot be reused by another while the scene holds its values.
+        """
+        V = torch.as_tensor(V)
+        if V.shape != (self.n_verts, 3):
+            raise ValueError(f"V has shape {tuple(V.shape)}; this scene's mesh has ({self.n_verts}, 3)")
+        V = V.detach()
+        u = self._uploaded
+        if (u is not None and u.data_ptr() == V.data_ptr() and u._version == self._uploaded_version
+                and u.dtype == V.dtype and u.device == V.device and u.stride() == V.stride()):
+            return
+        self._upload(V)
+
+    def _upload(self, V: torch.Tensor, keep_grad: bool = False) -> None:
+        mi, dr = self.mi, self.dr
+        grad = dr.grad(self._pos) if keep_grad else None
+        # on the Dr.Jit device directly (DLPack): no trip through the host for a CUDA tensor
+        pos = mi.Float(V.to(dtype=torch.float32, device=self.device).reshape(-1).contiguous())
+        dr.enable_grad(pos)
+        if grad is not None:
+            dr.set_grad(pos, grad)
+        self.params[self._key] = pos
+        self.params.update()
+        self._pos, self._uploaded, self._uploaded_version = pos, V, V._version
+        self.uploads += 1
 
     # --- per-view state -----------------------------------------------------------------------
     def set_view(self, camera: Camera, background: np.ndarray | None = None) -> None:
@@ -136,13 +167,55 @@ class Renderer:
     def render(self, V: torch.Tensor, camera: Camera, background=None, seed: int = 0) -> torch.Tensor:
         """Render the mesh with vertices V from ``camera``.
 
-        V : (n,3) float tensor (gradients flow back to it). Returns (res, res, 3) float32 linear RGB.
+        V : (n,3) float tensor (gradients flow back to it through ``render_views``). Returns
+        (res, res, 3) float32 linear RGB on this renderer's device.
         """
-        if V.shape != (self.n_verts, 3):
-            raise ValueError(f"V has shape {tuple(V.shape)}; this scene's mesh has ({self.n_verts}, 3)")
+        from .differentiable import render_views
+
+        return render_views(self, torch.as_tensor(V), [camera], [background], [int(seed)])[0]
+
+    def render_current(self, camera: Camera, background=None, seed: int = 0) -> torch.Tensor:
+        """Render the positions ``set_positions`` put in the scene: (res, res, 3) float32 linear RGB,
+        no gradients, on this renderer's device (a view of Dr.Jit's memory, no copy)."""
         self.set_view(camera, background)
-        img = self._render(V.float().contiguous(), int(seed))
-        return img[..., :3]
+        integrator = self.integrator if self.integrator is not None else self.scene.integrator()
+        with self.dr.suspend_grad():
+            img = integrator.render(self.scene, sensor=0, seed=int(seed), spp=0)
+        return img.torch()[..., :3]
+
+    def backward_current(self, views, grad_images: torch.Tensor) -> torch.Tensor:
+        """Σ over views of the vertex gradient of ⟨grad_image, render⟩ at the positions in the scene.
+
+        views : [(camera, background, seed)] as rendered; grad_images : (b,res,res,3). Mitsuba's
+        adjoint per view (seed + 1, as ``mi.render``'s ``seed_grad``), accumulated in Dr.Jit and
+        read once: (n,3) float32 on this renderer's device.
+        """
+        dr, mi = self.dr, self.mi
+        dr.clear_grad(self._pos)
+        integrator = self.integrator if self.integrator is not None else self.scene.integrator()
+        pad = torch.zeros(grad_images.shape[:-1] + (self._channels - 3,), dtype=torch.float32, device=self.device)
+        # Mitsuba's render_backward traverses with the default flags, which also clear the AD
+        # edges from the positions to what the mesh derives from them at upload, so a second view
+        # of the same upload would lose its gradient. For the projective integrators (no
+        # radiative backprop) the same adjoint is taken here with those edges kept; any other
+        # integrator gets the positions uploaded again for each view.
+        own = hasattr(integrator, "render_ad") and getattr(integrator, "radiative_backprop", True) is False
+        for n, ((camera, background, seed), g) in enumerate(zip(views, grad_images)):
+            if n and not own:
+                self._upload(self._uploaded, keep_grad=True)
+            self.set_view(camera, background)
+            g = mi.TensorXf(torch.cat([g.detach().to(dtype=torch.float32, device=self.device), pad[0]], dim=-1).contiguous())
+            if own:
+                img = integrator.render_ad(self.scene, 0, int(seed) + 1, 0, dr.ADMode.Backward)
+                dr.set_grad(img, g)
+                dr.enqueue(dr.ADMode.Backward, img)
+                dr.traverse(dr.ADMode.Backward, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+                del img
+            else:
+                integrator.render_backward(self.scene, self.params, g, sensor=0, seed=int(seed) + 1, spp=0)
+        grad = dr.grad(self._pos).torch().reshape(-1, 3).clone()
+        dr.clear_grad(self._pos)
+        return grad
 
     def render_layers(self, V, camera: Camera, background=None, seed: int = 0) -> dict[str, np.ndarray]:
         """Linear, unclamped layers of one view, for EXR files (no gradients).
@@ -153,57 +226,46 @@ class Renderer:
         misses), 0 where the ray misses; alpha 1 where it hits, else 0.
         """
         mi = self.mi
-        with torch.no_grad():
-            rgb = self.render(torch.as_tensor(np.asarray(V), dtype=torch.float32), camera, background, seed)
+        self.set_positions(torch.as_tensor(np.asarray(V), dtype=torch.float32))
+        rgb = self.render_current(camera, background, seed)
         if self._depth_integrator is None:  # made on first use: most renderers never write EXRs
             self._depth_integrator = mi.load_dict({"type": "aov", "aovs": "dd.y:depth"})
         depth = np.array(mi.render(self.scene, self.params, integrator=self._depth_integrator, seed=int(seed),
                                    spp=1))[..., 0].astype(np.float32)
-        return {"rgb": rgb.numpy().astype(np.float32), "alpha": (depth > 0).astype(np.float32), "depth": depth}
+        return {"rgb": rgb.cpu().numpy().astype(np.float32), "alpha": (depth > 0).astype(np.float32), "depth": depth}
 
     def backward(self, V, camera: Camera, grad_image: torch.Tensor, background=None, seed: int = 0) -> torch.Tensor:
         """Vertex gradient of ⟨grad_image, render(V, camera, background, seed)⟩, without a forward pass.
 
         The adjoint of ``render`` for deferred backpropagation: render all views first (no grad),
-        get image gradients from the losses, then call this per view. Same seeds, same estimate
+        get image gradients from the losses, then take the adjoint. Same seeds, same estimate
         as ``render(...).backward(grad_image)``. V : (n,3); grad_image : (res,res,3) -> (n,3) float32.
         """
-        mi, dr = self.mi, self.dr
-        self.set_view(camera, background)
-        pos = mi.Float(np.asarray(torch.as_tensor(V).detach().cpu(), dtype=np.float32).ravel())
-        dr.enable_grad(pos)
-        self.params[self._key] = pos
-        self.params.update()
-        g = np.zeros((self.res, self.res, self._channels), np.float32)
-        g[..., :3] = np.asarray(grad_image.detach().cpu(), dtype=np.float32)
-        integrator = self.integrator if self.integrator is not None else self.scene.integrator()
-        integrator.render_backward(self.scene, self.params, mi.TensorXf(g), sensor=0, seed=int(seed) + 1, spp=0)
-        grad = torch.from_numpy(np.array(dr.grad(pos)).reshape(-1, 3))
-        dr.disable_grad(pos)
-        return grad
+        self.set_positions(V)
+        return self.backward_current([(camera, background, seed)], torch.as_tensor(grad_image)[None])
 
     # --- visibility ------------------------------------------------------------------------------
-    def visibility(self, V: np.ndarray, camera: Camera, eps: float = 1e-3):
+    def visibility(self, V, camera: Camera, eps: float = 1e-3):
         """Which vertices the camera sees, and where.
 
-        V : (n,3) float array (the positions currently in the scene are replaced by these).
-        Returns (visible (n,) bool, uv (n,2) float pixel coordinates, x right / y down).
-        A vertex is visible when it projects inside the image and a ray from the camera to it
-        hits the mesh no nearer than the vertex itself (up to ``eps`` × its distance).
+        V : (n,3) float tensor or array (put in the scene unless it holds them already).
+        Returns (visible (n,) bool, uv (n,2) float32 pixel coordinates, x right / y down), torch
+        tensors on this renderer's device. A vertex is visible when it projects inside the image
+        and a ray from the camera to it hits the mesh no nearer than the vertex itself (up to
+        ``eps`` × its distance).
         """
         mi = self.mi
-        V = np.asarray(V, dtype=np.float64)
-        self.params[self._key] = mi.Float(V.astype(np.float32).ravel())
-        self.params.update()
+        V = torch.as_tensor(V)
+        self.set_positions(V)
+        V = V.detach().to(dtype=torch.float32, device=self.device)
         uv, depth = camera.project(V, self.res)
-        o = camera.origin
+        o = torch.as_tensor(camera.origin, dtype=torch.float32, device=self.device)
         d = V - o
-        dist = np.linalg.norm(d, axis=1)
-        d = d / dist[:, None]
-        ray = mi.Ray3f(mi.Point3f(*[mi.Float(np.full(len(V), c, np.float32)) for c in o]),
-                       mi.Vector3f(*[mi.Float(d[:, i].astype(np.float32)) for i in range(3)]))
-        si = self.scene.ray_intersect(ray)
-        t = np.array(si.t)
+        dist = torch.linalg.norm(d, dim=1)
+        d = (d / dist[:, None]).T.contiguous()
+        ray = mi.Ray3f(mi.Point3f(*[float(c) for c in camera.origin]),
+                       mi.Vector3f(mi.Float(d[0]), mi.Float(d[1]), mi.Float(d[2])))
+        t = self.scene.ray_intersect(ray).t.torch()
         inside = (depth > 0) & (uv >= 0).all(1) & (uv < self.res).all(1)
         visible = inside & (t >= dist * (1 - eps))
         return visible, uv
