@@ -25,8 +25,9 @@ from .geometry import LoadedMesh, NormalizeTransform, load_mesh, mesh_from_array
 from .guidance.losses import LOSS_NAMES
 from .guidance.targets import read_image_targets, target_labels
 from .optimize.constraints import constraints_for
-from .optimize.deformation import STAGES, Deformation
+from .optimize.deformation import STAGES, Deformation, encoder_precision
 from .outputs import write_json, write_mesh_outputs, write_result_mesh
+from .render.backend import VARIANTS, resolve_device
 from .render.previews import preview_images, preview_layers, save_exr, save_png
 from .render.scenes import scene_mesh_file
 
@@ -174,7 +175,12 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
     else:
         loaded, scene_xml = load_input(mesh)
         label = str(Path(mesh).resolve())
+    device, why = resolve_device(cfg.device)  # --device cuda without one: one line, before any output
+    if cfg.device == "auto":
+        print(f"mideform: device {device}" + (f" ({why})" if why else ""), file=sys.stderr)
     identity = _identity(cfg, label)
+    identity["device"] = {"device": device, "variant": VARIANTS[device],
+                          "encoder_precision": encoder_precision(cfg.precision, device)}
     V_unit, transform = normalize(loaded.V, up=cfg.up)
     constraints = constraints_for(cfg, loaded, transform)  # bad --region/--anchors/--symmetry: before any output
     targets = read_image_targets(cfg)
@@ -195,7 +201,8 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
     if scene_xml is not None:
         atomic_write_bytes(out / "scene.xml", scene_xml)
         cfg = type(cfg)(**dict(cfg.to_dict(), scene=str(out / "scene.xml")))
-    run = _Run(out, cfg, loaded, transform, Deformation(V_unit, loaded.F, cfg, encoder, constraints, targets), encoder)
+    deformation = Deformation(V_unit, loaded.F, cfg, encoder, constraints, targets, device=device)
+    run = _Run(out, cfg, loaded, transform, deformation, encoder)
     if do_resume:
         ckpt = torch.load(out / CHECKPOINT, weights_only=True)
         run.deformation.load_state_dict(ckpt["state"])
@@ -360,6 +367,7 @@ def _finish(run: _Run, images: bool, exr: bool = False, interrupted: bool = Fals
         "best": {name: {"iteration": b["iteration"], "loss": b["loss"]} for name, b in run.best.items()},
         "rolled_back_steps": d.rollbacks,
         "encoder": run.encoder.describe(),
+        "device": {"device": d.device_name, "variant": VARIANTS[d.device_name], "encoder_precision": d.precision},
         "mesh": {"vertices": int(loaded.n_file_verts), "faces": int(len(loaded.F_file)),
                  "input": str(loaded.path)},
         "outputs": {k: str(v) for k, v in paths.items()},

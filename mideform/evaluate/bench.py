@@ -12,15 +12,17 @@ import time
 import numpy as np
 
 from ..config import resolve_config
-from ..optimize.deformation import STAGES, Deformation
+from ..optimize.deformation import STAGES, Deformation, encoder_precision
 from ..optimize.views import vc_active
+from ..render.backend import VARIANTS, resolve_device
 
 __all__ = ["run_bench", "time_iterations"]
 
 
-def time_iterations(V, F, cfg, encoder, iters: int) -> dict:
-    """Mean seconds per stage over ``iters`` iterations after one warm-up: {stage: s, 'total': s}."""
-    d = Deformation(V, F, cfg, encoder)
+def time_iterations(V, F, cfg, encoder, iters: int, device: str = "cpu") -> dict:
+    """Mean seconds per stage over ``iters`` iterations after one warm-up: {stage: s, 'total': s,
+    'uploads': vertex uploads to the scene per iteration}."""
+    d = Deformation(V, F, cfg, encoder, device=device)
     d.step(0)
     sums = dict.fromkeys(STAGES, 0.0)
     with_vc = []
@@ -32,7 +34,9 @@ def time_iterations(V, F, cfg, encoder, iters: int) -> dict:
         if vc_active(cfg, t):
             with_vc.append(sum(times.values()))
     wall = (time.perf_counter() - t0) / iters
+    uploads = (d.renderer.uploads + d.source_renderer.uploads) / (iters + 1)
     out = {k: v / iters for k, v in sums.items()}
+    out["uploads"] = uploads
     out["other"] += max(wall - sum(out.values()), 0.0)  # loop overhead outside the timed stages
     out["total"] = wall
     out["with_vc"] = float(np.mean(with_vc)) if with_vc else None
@@ -46,6 +50,7 @@ def _print(label, times):
         print(f"  {k:<12} {times[k]*1e3:9.1f} ms  {100*times[k]/total:5.1f} %")
     core = times["render_fwd"] + times["render_bwd"] + times["encoder_fwd"] + times["encoder_bwd"]
     print(f"  outside render + encoder: {100*(total-core)/total:.1f} %")
+    print(f"  vertex uploads to the scenes per iteration: {times['uploads']:.1f}")
     if times.get("with_vc"):
         print(f"  iterations that compute view consistency: {times['with_vc']:.3f} s each")
 
@@ -60,21 +65,29 @@ def run_bench(settings: dict, preset: str = "cpu", iters: int = 6, subdivisions:
     V, F = icosphere(subdivisions)
     over = dict(dict(prompt="a cube", base_prompt="a sphere", encoder="random:ViT-B-32"), **settings)
     cfg = resolve_config(preset, **over)
+    device, why = resolve_device(cfg.device)
     encoder = load_encoder(cfg.encoder)
+    print(f"device: {device} (Mitsuba {VARIANTS[device]}, torch {device}{'; ' + why if why else ''}); encoder "
+          f"precision {encoder_precision(cfg.precision, device)}")
     print(f"mesh: icosphere({subdivisions}) {len(V)} vertices, {len(F)} faces; encoder {cfg.encoder}; "
           f"{cfg.views} views at {cfg.res}², spp {cfg.spp}, sppp {cfg.sppp}; "
           f"vc stride {cfg.vc_stride} on {cfg.vc_views or 'all'} views; {iters} iterations")
     results = {}
     if cfg.vc:
-        results["all losses"] = time_iterations(V, F, cfg, encoder, iters)
+        results["all losses"] = time_iterations(V, F, cfg, encoder, iters, device)
         _print("all losses", results["all losses"])
     if not cfg.vc or compare_vc:
         cfg_novc = resolve_config(preset, **dict(over, vc=False))
-        results["no view consistency"] = time_iterations(V, F, cfg_novc, encoder, iters)
+        results["no view consistency"] = time_iterations(V, F, cfg_novc, encoder, iters, device)
         _print("no view consistency", results["no view consistency"])
     if len(results) == 2:
         a, b = results["all losses"]["total"], results["no view consistency"]["total"]
         print(f"\nview consistency adds {100*(a/b-1):.1f} % to an iteration ({a:.3f} s vs {b:.3f} s)")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak memory (max RSS): {peak:.0f} MiB")
+    if device == "cuda":
+        import torch
+
+        print(f"peak CUDA memory (torch): {torch.cuda.max_memory_allocated() / 2**20:.0f} MiB")
+    results["device"] = {"device": device, "variant": VARIANTS[device], "encoder_precision": encoder_precision(cfg.precision, device)}
     return results

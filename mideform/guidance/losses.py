@@ -119,19 +119,24 @@ def sample_tokens(tokens: torch.Tensor, uv: torch.Tensor, image_size: float, pat
     return out[0, :, 0].T
 
 
-def view_consistency_loss(features: list[torch.Tensor], visible: list[np.ndarray], pairs) -> torch.Tensor:
+def view_consistency_loss(features: list[torch.Tensor], visible: list, pairs) -> torch.Tensor:
     """1 − mean cosine similarity of each vertex's features in two views where it is visible in both.
 
     features : per view, (n,c) per-vertex features (from ``sample_tokens``); visible : per view,
-    (n,) bool; pairs : [(i, j), …] view indices. Averaged over vertices then pairs; 0 if no vertex
-    is seen twice.
+    (n,) bool (tensor or array); pairs : [(i, j), …] view indices. Averaged over vertices then
+    over the pairs that share a vertex; 0 if no vertex is seen twice. Masked sums, not boolean
+    indexing, so that nothing waits on the host for a count.
     """
-    terms = []
-    for i, j in pairs:
-        both = torch.from_numpy(np.asarray(visible[i]) & np.asarray(visible[j]))
-        if both.any():
-            cos = F.cosine_similarity(features[i][both], features[j][both], dim=-1)
-            terms.append(1.0 - cos.mean())
-    if not terms:
+    if not features or not pairs:
         return features[0].sum() * 0.0 if features else torch.zeros(())
-    return torch.stack(terms).mean()
+    dev = features[0].device
+    vis = [torch.as_tensor(v, device=dev) for v in visible]
+    terms, shared = [], []
+    for i, j in pairs:
+        both = (vis[i] & vis[j]).to(features[i].dtype)
+        count = both.sum()
+        cos = F.cosine_similarity(features[i], features[j], dim=-1)
+        terms.append(1.0 - (cos * both).sum() / count.clamp(min=1.0))
+        shared.append((count > 0).to(features[i].dtype))
+    terms, shared = torch.stack(terms), torch.stack(shared)
+    return (terms * shared).sum() / shared.sum().clamp(min=1.0)

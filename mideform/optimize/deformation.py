@@ -196,9 +196,9 @@ class Deformation:
             Vd, keep = V.detach(), self.vc_vertices
             feats, vis = [], []
             for k, i in enumerate(sel):
-                visible, uv = self.renderer.visibility(Vd, views.cameras[i])
-                feats.append(sample_tokens(tokens[k], uv[keep], cfg.res, enc.patch_size, cfg.vc_stride, enc.input_size))
-                vis.append(visible[keep])
+                visible, uv = self.renderer.visibility(Vd, views.cameras[i], vertices=keep)
+                feats.append(sample_tokens(tokens[k], uv, cfg.res, enc.patch_size, cfg.vc_stride, enc.input_size))
+                vis.append(visible)
             losses["view_consistency"] = view_consistency_loss(feats, vis, list(views.vc_pairs))
             timer.lap("vc_features")
         return losses

@@ -245,11 +245,12 @@ class Renderer:
         return self.backward_current([(camera, background, seed)], torch.as_tensor(grad_image)[None])
 
     # --- visibility ------------------------------------------------------------------------------
-    def visibility(self, V, camera: Camera, eps: float = 1e-3):
+    def visibility(self, V, camera: Camera, eps: float = 1e-3, vertices: torch.Tensor | None = None):
         """Which vertices the camera sees, and where.
 
-        V : (n,3) float tensor or array (put in the scene unless it holds them already).
-        Returns (visible (n,) bool, uv (n,2) float32 pixel coordinates, x right / y down), torch
+        V : (n,3) float tensor or array (put in the scene unless it holds them already);
+        vertices : (k,) int64 indices of the vertices to test (None: all).
+        Returns (visible (k,) bool, uv (k,2) float32 pixel coordinates, x right / y down), torch
         tensors on this renderer's device. A vertex is visible when it projects inside the image
         and a ray from the camera to it hits the mesh no nearer than the vertex itself (up to
         ``eps`` × its distance).
@@ -258,6 +259,8 @@ class Renderer:
         V = torch.as_tensor(V)
         self.set_positions(V)
         V = V.detach().to(dtype=torch.float32, device=self.device)
+        if vertices is not None:
+            V = V[vertices.to(self.device)]
         uv, depth = camera.project(V, self.res)
         o = torch.as_tensor(camera.origin, dtype=torch.float32, device=self.device)
         d = V - o
