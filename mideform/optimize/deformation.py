@@ -162,7 +162,8 @@ class Deformation:
         """The loss terms of vertices V (n,3) seen from ``views``: {name: scalar tensor}."""
         cfg, enc = self.cfg, self.encoder
         timer.lap("other")
-        images = render_views(self.renderer, V, views.cameras, views.backgrounds, views.seeds, self._render_times)
+        images = render_views(self.renderer, V, views.cameras, views.backgrounds, views.seeds, self._render_times,
+                              views.silhouette_weights)
         use_delta = bool(self._directional) and cfg.w_delta > 0
         with torch.no_grad():
             srcs = (render_views(self.source_renderer, self.V0, views.cameras, views.backgrounds, views.seeds)

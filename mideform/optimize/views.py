@@ -26,6 +26,8 @@ class Views:
     cameras, backgrounds ((h,w,3) float lat-long images), seeds : one per view. vc_views : the
     indices of the views that get patch tokens for view consistency (empty when it is off this
     iteration); vc_pairs : pairs (i, j) of positions in ``vc_views`` to compare.
+    silhouette_weights : None (every view gets its silhouette derivative), or per view the weight
+    of its silhouette derivative: views/chosen on the chosen ones, 0 on the rest.
     """
 
     cameras: tuple[Camera, ...]
@@ -33,6 +35,7 @@ class Views:
     seeds: tuple[int, ...]
     vc_views: tuple[int, ...] = ()
     vc_pairs: tuple[tuple[int, int], ...] = ()
+    silhouette_weights: tuple[float, ...] | None = None
 
     def __len__(self) -> int:
         return len(self.cameras)
@@ -58,7 +61,18 @@ def iteration_views(cfg: DeformConfig, t: int, extent: float) -> Views:
     bgs = tuple(random_background(rng, None, BACKGROUND_SIZE) for _ in cams)
     seeds = tuple(int(x) for x in rng.integers(0, 2**31 - 2, size=len(cams)))
     sel, pairs = _vc_selection(cams, cfg.vc_views, rng) if vc_active(cfg, t) else ((), ())
-    return Views(tuple(cams), bgs, seeds, tuple(sel), tuple(pairs))
+    return Views(tuple(cams), bgs, seeds, tuple(sel), tuple(pairs), _silhouette_weights(len(cams), cfg.silhouette_views, rng))
+
+
+def _silhouette_weights(k: int, share: float, rng: np.random.Generator):
+    """None for share 1; else ceil(share·k) of the k views drawn at random (drawn last, so the other
+    draws stay those of share 1), weighted k/chosen, the others 0."""
+    if share >= 1.0:
+        return None
+    j = max(1, int(np.ceil(share * k - 1e-9)))
+    w = np.zeros(k)
+    w[rng.choice(k, j, replace=False)] = k / j
+    return tuple(float(x) for x in w)
 
 
 def _vc_selection(cams, vc_views: int, rng: np.random.Generator):

@@ -24,27 +24,30 @@ __all__ = ["render_views"]
 
 
 def render_views(renderer, V: torch.Tensor, cameras: Sequence[Camera], backgrounds: Sequence[np.ndarray | None],
-                 seeds: Sequence[int], times: dict | None = None) -> torch.Tensor:
+                 seeds: Sequence[int], times: dict | None = None, silhouette_weights=None) -> torch.Tensor:
     """Render V from each camera; differentiable in V through Mitsuba's adjoint.
 
     renderer : a ``Renderer`` of this mesh; V : (n,3) float tensor; cameras, backgrounds, seeds :
     one per view (background (h,w,3) or None to keep the scene's). Returns (b,res,res,3) float32
     linear RGB on V's device. times : optional dict; the forward and backward seconds are added
-    to ``times["render_fwd"]`` and ``times["render_bwd"]``.
+    to ``times["render_fwd"]`` and ``times["render_bwd"]``. silhouette_weights : None, or per view
+    the weight of its silhouette derivative (``Renderer.backward_current``).
     """
     if not (len(cameras) == len(backgrounds) == len(seeds)):
         raise ValueError(f"{len(cameras)} cameras, {len(backgrounds)} backgrounds, {len(seeds)} seeds: need one each per view")
-    return _RenderViews.apply(V, renderer, tuple(cameras), tuple(backgrounds), tuple(int(s) for s in seeds), times)
+    return _RenderViews.apply(V, renderer, tuple(cameras), tuple(backgrounds), tuple(int(s) for s in seeds), times,
+                              silhouette_weights)
 
 
 class _RenderViews(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, V, renderer, cameras, backgrounds, seeds, times):
+    def forward(ctx, V, renderer, cameras, backgrounds, seeds, times, silhouette_weights):
         t0 = time.perf_counter()
         Vd = V.detach()
         renderer.set_positions(Vd)  # once for every view, and for the adjoint below
         images = torch.stack([renderer.render_current(c, bg, seed=s) for c, bg, s in zip(cameras, backgrounds, seeds)])
         ctx.renderer, ctx.views, ctx.times = renderer, list(zip(cameras, backgrounds, seeds)), times
+        ctx.silhouette_weights = silhouette_weights
         ctx.save_for_backward(Vd)
         _add(times, "render_fwd", t0)
         return images.to(V.device)
@@ -54,9 +57,9 @@ class _RenderViews(torch.autograd.Function):
         t0 = time.perf_counter()
         (Vd,) = ctx.saved_tensors
         ctx.renderer.set_positions(Vd)  # a no-op unless other positions were rendered in between
-        grad_V = ctx.renderer.backward_current(ctx.views, grad_images)
+        grad_V = ctx.renderer.backward_current(ctx.views, grad_images, ctx.silhouette_weights)
         _add(ctx.times, "render_bwd", t0)
-        return grad_V.to(dtype=Vd.dtype, device=Vd.device), None, None, None, None, None
+        return grad_V.to(dtype=Vd.dtype, device=Vd.device), None, None, None, None, None, None
 
 
 def _add(times: dict | None, stage: str, since: float) -> None:

@@ -109,6 +109,7 @@ class Renderer:
         self._uploaded = None  # the torch tensor whose values the scene's mesh holds (kept alive)
         self._uploaded_version = None
         self._pos = None  # the Dr.Jit positions in the scene, gradient-enabled
+        self._split = None  # (interior-only, silhouette-only) integrators, made on first use
         self.uploads = 0  # how many times vertex positions were sent to the scene (benchmarks, tests)
 
     # --- vertex positions ----------------------------------------------------------------------
@@ -183,16 +184,22 @@ class Renderer:
             img = integrator.render(self.scene, sensor=0, seed=int(seed), spp=0)
         return img.torch()[..., :3]
 
-    def backward_current(self, views, grad_images: torch.Tensor) -> torch.Tensor:
+    def backward_current(self, views, grad_images: torch.Tensor, silhouette_weights=None) -> torch.Tensor:
         """Σ over views of the vertex gradient of ⟨grad_image, render⟩ at the positions in the scene.
 
         views : [(camera, background, seed)] as rendered; grad_images : (b,res,res,3). Mitsuba's
         adjoint per view (seed + 1, as ``mi.render``'s ``seed_grad``), accumulated in Dr.Jit and
         read once: (n,3) float32 on this renderer's device.
+
+        silhouette_weights : None (every view's full adjoint), or one float per view: the view's
+        interior (continuous) derivative, plus its silhouette derivative times the weight (0:
+        none). Weights k/j on j of k views chosen at random keep the sum unbiased.
         """
         dr, mi = self.dr, self.mi
         dr.clear_grad(self._pos)
         integrator = self.integrator if self.integrator is not None else self.scene.integrator()
+        if silhouette_weights is not None and any(w != 1.0 for w in silhouette_weights):
+            return self._backward_split(views, grad_images, silhouette_weights, integrator)
         pad = torch.zeros(grad_images.shape[:-1] + (self._channels - 3,), dtype=torch.float32, device=self.device)
         # Mitsuba's render_backward traverses with the default flags, which also clear the AD
         # edges from the positions to what the mesh derives from them at upload, so a second view
@@ -213,6 +220,31 @@ class Renderer:
                 del img
             else:
                 integrator.render_backward(self.scene, self.params, g, sensor=0, seed=int(seed) + 1, spp=0)
+        grad = dr.grad(self._pos).torch().reshape(-1, 3).clone()
+        dr.clear_grad(self._pos)
+        return grad
+
+    def _backward_split(self, views, grad_images, weights, integrator) -> torch.Tensor:
+        """``backward_current`` with the interior and silhouette derivatives taken apart, the latter weighted."""
+        dr, mi = self.dr, self.mi
+        if self._split is None:
+            if type(integrator).__name__ != "DirectProjectiveIntegrator":
+                raise SceneError(f"{self.scene_path}: its integrator ({type(integrator).__name__}) cannot take the "
+                                 "silhouette pass apart; use --silhouette-views 1")
+            self._split = tuple(mi.load_dict({"type": "direct_projective", "sppc": c, "sppp": p, "sppi": 0})
+                                for c, p in ((self.spp, 0), (0, self.sppp)))
+        pad = torch.zeros(grad_images.shape[1:-1] + (self._channels - 3,), dtype=torch.float32, device=self.device)
+        for (camera, background, seed), g, w in zip(views, grad_images, weights):
+            self.set_view(camera, background)
+            g = torch.cat([g.detach().to(dtype=torch.float32, device=self.device), pad], dim=-1)
+            for part, scale in zip(self._split, (1.0, float(w))):
+                if scale == 0.0:
+                    continue
+                img = part.render_ad(self.scene, 0, int(seed) + 1, 0, dr.ADMode.Backward)
+                dr.set_grad(img, mi.TensorXf((g * scale).contiguous()))
+                dr.enqueue(dr.ADMode.Backward, img)
+                dr.traverse(dr.ADMode.Backward, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+                del img
         grad = dr.grad(self._pos).torch().reshape(-1, 3).clone()
         dr.clear_grad(self._pos)
         return grad
