@@ -103,7 +103,10 @@ def _parser() -> argparse.ArgumentParser:
     s = sub.add_parser("bench", help="time each stage of an iteration (random ViT-B/32 weights)")
     s.add_argument("--timed-iters", "--iters", dest="timed_iters", type=int, default=6,
                    help="iterations timed after one warm-up (default: 6)")
-    s.add_argument("--subdivisions", type=int, default=4, help="icosphere level: 4 gives 5,120 faces")
+    s.add_argument("--subdivisions", type=int, default=4,
+                   help="subdivision level: sphere 4 gives 5,120 faces, 6 81,920; cube 7 196,608")
+    s.add_argument("--shape", default="sphere", choices=("sphere", "cube"),
+                   help="procedural mesh to time (sphere: an icosphere)")
     s.add_argument("--compare-vc", action="store_true", help="run with and without view consistency")
     _preset_flag(s)
     add_config_flags(s, skip=("preset", "prompt", "base_prompt", "iters", "snapshot_every", "checkpoint_every",
@@ -189,7 +192,7 @@ def _dispatch(args) -> int:
         from .evaluate.bench import run_bench
 
         run_bench(config_overrides(args), preset=args.preset, iters=args.timed_iters, subdivisions=args.subdivisions,
-                  compare_vc=args.compare_vc)
+                  compare_vc=args.compare_vc, shape=args.shape)
         return 0
     if args.command == "demo":
         from .geometry.shapes import make_shape

@@ -205,7 +205,7 @@ def _allowed(f) -> str:
     noun = "an integer" if kind is int else "a finite number" if kind is float else "text"
     lo, hi = m["low"], m["high"]
     if lo is not None and hi is not None:
-        return f"{noun} in [{lo:g}, {hi:g}]" if kind is float else f"{noun} in {lo}..{hi}"
+        return f"{noun} in {'(' if m['low_open'] else '['}{lo:g}, {hi:g}]" if kind is float else f"{noun} in {lo}..{hi}"
     if lo is not None:
         return f"{noun} {'>' if m['low_open'] else '>='} {lo:g}"
     return noun

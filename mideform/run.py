@@ -176,8 +176,6 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         loaded, scene_xml = load_input(mesh)
         label = str(Path(mesh).resolve())
     device, why = resolve_device(cfg.device)  # --device cuda without one: one line, before any output
-    if cfg.device == "auto":
-        print(f"mideform: device {device}" + (f" ({why})" if why else ""), file=sys.stderr)
     identity = _identity(cfg, label)
     identity["device"] = {"device": device, "variant": VARIANTS[device],
                           "encoder_precision": encoder_precision(cfg.precision, device)}
@@ -197,6 +195,8 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         encoder.check_prompt(p)
     if cfg.vc:
         encoder.check_stride(cfg.vc_stride)  # before any output, not at the first view-consistency step
+    if cfg.device == "auto":  # after every check of the input: a refused run prints only its error
+        print(f"mideform: device {device}" + (f" ({why})" if why else ""), file=sys.stderr)
     out.mkdir(parents=True, exist_ok=True)
     if scene_xml is not None:
         atomic_write_bytes(out / "scene.xml", scene_xml)

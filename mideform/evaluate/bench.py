@@ -56,20 +56,20 @@ def _print(label, times):
 
 
 def run_bench(settings: dict, preset: str = "cpu", iters: int = 6, subdivisions: int = 4,
-              compare_vc: bool = False) -> dict:
-    """Time ``iters`` iterations on icosphere(subdivisions) with ``settings`` (DeformConfig fields over
+              compare_vc: bool = False, shape: str = "sphere") -> dict:
+    """Time ``iters`` iterations on the procedural ``shape`` (sphere: an icosphere) at ``subdivisions`` with ``settings`` (DeformConfig fields over
     the preset); with ``compare_vc`` also without view consistency. Prints and returns the times."""
-    from ..geometry.shapes import icosphere
+    from ..geometry.shapes import make_shape
     from ..guidance.encoders import load_encoder
 
-    V, F = icosphere(subdivisions)
+    V, F = make_shape(shape, subdivisions)
     over = dict(dict(prompt="a cube", base_prompt="a sphere", encoder="random:ViT-B-32"), **settings)
     cfg = resolve_config(preset, **over)
     device, why = resolve_device(cfg.device)
     encoder = load_encoder(cfg.encoder)
     print(f"device: {device} (Mitsuba {VARIANTS[device]}, torch {device}{'; ' + why if why else ''}); encoder "
           f"precision {encoder_precision(cfg.precision, device)}")
-    print(f"mesh: icosphere({subdivisions}) {len(V)} vertices, {len(F)} faces; encoder {cfg.encoder}; "
+    print(f"mesh: {shape}({subdivisions}) {len(V)} vertices, {len(F)} faces; encoder {cfg.encoder}; "
           f"{cfg.views} views at {cfg.res}², spp {cfg.spp}, sppp {cfg.sppp}; "
           f"vc stride {cfg.vc_stride} on {cfg.vc_views or 'all'} views; {iters} iterations")
     results = {}

@@ -1,0 +1,42 @@
+"""Time per iteration and peak memory against mesh size, measured in one run.
+
+    python benchmarks/scaling.py [--iters 3] [-- bench flags]
+
+Runs ``mideform bench`` (the cpu preset unless flags say otherwise) in a fresh process per mesh:
+icospheres of 5,120, 20,480 and 81,920 faces and a 196,608-face subdivided cube. Prints each
+stage, the ratio of each size's iteration time to the 5,120-face one, and the peak memory (max
+RSS of the process).
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from speed_compare import bench
+
+ROOT = Path(__file__).resolve().parents[1]
+MESHES = (("sphere", 4, 5120), ("sphere", 5, 20480), ("sphere", 6, 81920), ("cube", 7, 196608))
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--iters", type=int, default=3, help="timed iterations per mesh")
+    p.add_argument("extra", nargs="*", help="flags for mideform bench (after --)")
+    args = p.parse_args()
+    rows = []
+    for shape, level, faces in MESHES:
+        t = bench(ROOT, level, args.iters, ["--shape", shape, *args.extra])
+        rows.append((faces, t))
+        print(f"{faces:,} faces: {t['total']:.3f} s, {t['peak_mib']:.0f} MiB", flush=True)
+    base = rows[0][1]["total"]
+    stages = [k for k in rows[0][1] if k not in ("total", "peak_mib")]
+    print(f"\nbench flags: {' '.join(args.extra) or '(none: the cpu preset)'}; {args.iters} timed iterations each\n")
+    print("| faces | s / iteration | × 5,120 | peak memory | " + " | ".join(stages) + " |")
+    print("|---:|---:|---:|---:|" + "---:|" * len(stages))
+    for faces, t in rows:
+        print(f"| {faces:,} | {t['total']:.2f} | {t['total'] / base:.2f} | {t['peak_mib'] / 1024:.2f} GiB | "
+              + " | ".join(f"{t.get(k, 0.0):.3f}" for k in stages) + " |")
+
+
+if __name__ == "__main__":
+    main()
