@@ -44,7 +44,7 @@ PRESETS: dict[str, dict] = {
     # CPU default: cheap enough for a laptop (see README for the per-iteration cost)
     "cpu": {},
     # the paper's reference settings (hours on a CPU)
-    "paper": dict(iters=2500, views=25, res=512, spp=8, alpha=0.5, aug_loc=True, light="cosine", silhouette_views=1.0,
+    "paper": dict(iters=2500, views=25, res=512, spp=8, alpha=0.5, aug_loc=True, light="cosine",
                   vc_stride=8, vc_views=0, vc_every=1, snapshot_every=250, checkpoint_every=50),
     # demo: the bundled encoder on a ~1k-face mesh in a few minutes on 2 cores (README's main job)
     "demo": dict(encoder="bundled", cameras="framed", iters=200, views=6, res=128, spp=4, lr=0.02, lr_decay=0.5, vc_stride=8,
@@ -81,7 +81,7 @@ class DeformConfig:
     res: int = option(224, "render resolution in pixels (renders are resized to the encoder's input)", low=1)
     spp: int = option(4, "samples per pixel of the image", low=1)
     sppp: int = option(1, "samples per pixel for the silhouette (primary visibility) gradients", low=0)
-    silhouette_views: float = option(0.25, "share of each iteration's views, drawn at random, that get the silhouette "
+    silhouette_views: float = option(1.0, "share of each iteration's views, drawn at random, that get the silhouette "
                                           "gradient pass (the costliest part of the adjoint), weighted by views/chosen "
                                           "so that the gradient stays unbiased (1: every view)",
                                      low=0, high=1, low_open=True)

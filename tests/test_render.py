@@ -272,3 +272,47 @@ def test_outward_faces_makes_every_closed_part_enclose_a_positive_volume():
     expected = signed_volumes(V1, F1, np.zeros(len(F1), int))[0]
     np.testing.assert_allclose(signed_volumes(V, out, parts), [expected, expected], rtol=1e-12)
     assert expected > 0
+
+
+def _two_views():
+    rng = np.random.default_rng(2)
+    cams = [CAM, Camera(20.0, 70.0, 3.0, 45.0, light_dir=(0.3, -0.3, -0.9))]
+    return [(c, random_background(rng, "noise"), s) for c, s in zip(cams, (5, 9))]
+
+
+def test_one_upload_serves_every_views_adjoint(sphere):
+    """The adjoints of several views of one upload sum to the adjoints taken one upload each,
+    with the scene's projective integrator and with a plain one (uploaded again per view)."""
+    V, F = sphere
+    views = _two_views()
+    W = torch.rand(2, RES, RES, 3, generator=torch.Generator().manual_seed(1))
+    for integrator in (None, "direct"):
+        r = Renderer(V, F, res=RES, spp=8, integrator=integrator)
+        alone = sum(r.backward(torch.tensor(V, dtype=torch.float32), c, W[i], bg, seed=s)
+                    for i, (c, bg, s) in enumerate(views))  # a new tensor each time: uploaded each time
+        r.set_positions(torch.tensor(V, dtype=torch.float32))
+        uploads = r.uploads
+        together = r.backward_current(views, W)
+        assert (r.uploads - uploads) == (0 if integrator is None else 1)
+        assert alone.abs().max() > 0
+        torch.testing.assert_close(together, alone, rtol=1e-4, atol=1e-4 * float(alone.abs().max()))
+
+
+def test_silhouette_weights_scale_the_silhouette_part_only(sphere):
+    V, F = sphere
+    views = _two_views()
+    W = torch.rand(2, RES, RES, 3, generator=torch.Generator().manual_seed(1))
+    r = Renderer(V, F, res=RES, spp=4)
+    r.set_positions(torch.tensor(V, dtype=torch.float32))
+    full = r.backward_current(views, W)
+    # the interior and silhouette passes apart, both weight 1: the same estimate, same samples
+    split = r.backward_current(views, W, [1.0, 1.0 + 1e-9])
+    torch.testing.assert_close(split, full, rtol=1e-5, atol=1e-5 * float(full.abs().max()))
+    interior = r.backward_current(views, W, [0.0, 0.0])
+    no_sil = Renderer(V, F, res=RES, spp=4, sppp=0)
+    no_sil.set_positions(torch.tensor(V, dtype=torch.float32))
+    torch.testing.assert_close(interior, no_sil.backward_current(views, W), rtol=1e-5, atol=1e-6)
+    one = r.backward_current(views, W, [1.0, 0.0]) - interior
+    three = r.backward_current(views, W, [3.0, 0.0]) - interior
+    assert one.abs().max() > 1e-3 * full.abs().max()  # view 0 has a silhouette term
+    torch.testing.assert_close(three, 3.0 * one, rtol=1e-4, atol=1e-4 * float(three.abs().max()))

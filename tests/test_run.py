@@ -518,3 +518,20 @@ def test_a_ply_with_colours_and_uvs_keeps_them(tmp_path):
     np.testing.assert_allclose(res, load_mesh(out / "result.obj").V_file, atol=1e-12)
     N = np.stack([props[c] for c in ("nx", "ny", "nz")], 1)
     assert (np.einsum("ij,ij->i", N, res / np.linalg.norm(res, axis=1, keepdims=True)) > 0.9).all()  # recomputed
+
+
+def test_silhouette_views_are_a_weighted_random_share_drawn_last():
+    from mideform.config import DeformConfig
+    from mideform.optimize.views import iteration_views
+
+    all_views = iteration_views(DeformConfig(views=8, silhouette_views=1.0), 3, 1.0)
+    share = iteration_views(DeformConfig(views=8, silhouette_views=0.25), 3, 1.0)
+    assert all_views.silhouette_weights is None
+    w = np.array(share.silhouette_weights)
+    assert sorted(w) == [0.0] * 6 + [4.0] * 2  # 2 of 8 views, each standing for 4: the sum stays unbiased
+    assert share.cameras == all_views.cameras and share.seeds == all_views.seeds  # drawn after everything else
+    chosen = {tuple(np.flatnonzero(iteration_views(DeformConfig(views=8, silhouette_views=0.25), t, 1.0).silhouette_weights))
+              for t in range(10)}
+    assert len(chosen) > 3  # a different share each iteration
+    odd = iteration_views(DeformConfig(views=6, silhouette_views=0.25), 0, 1.0).silhouette_weights
+    assert sorted(odd) == [0.0] * 4 + [3.0] * 2  # ceil(1.5) = 2 views
