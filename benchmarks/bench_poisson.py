@@ -5,10 +5,13 @@
 Prints, per mesh size, the mean time of
 - one bare cholespy solve (3 right-hand sides, ``raw``),
 - the same system solved by hand with numpy/scipy: right-hand side Gᵀ M J, cholespy solve, and
-  the adjoint (solve, then (Gᵀ M)ᵀ) — what the autograd function does, without torch (``by hand``),
+  the adjoint (solve, then (Gᵀ M)ᵀ) — what the autograd function does, without autograd (``by hand``),
+- the two sparse products every forward and backward pass needs besides its solve: the right-hand
+  side Gᵀ M (J − J₀) and, in the backward pass, its transpose (``products``),
 - mideform's differentiable forward and backward.
 Ratios: (forward+backward) / (2 bare solves) — a forward and a backward pass each need one
-solve — and (forward+backward) / (by hand forward + adjoint), the wrapper's own overhead.
+solve —, the floor (2 solves + the 2 products) / (2 solves), and (forward+backward) / (by hand
+forward + adjoint), the wrapper's own overhead. torch keeps its default threads, as in a run.
 """
 from __future__ import annotations
 
@@ -37,23 +40,26 @@ def bench(subdivisions=(4, 5, 6), repeats=50):
         t0 = time.perf_counter()
         solver = PoissonSolver(V, F)
         setup = time.perf_counter() - t0
-        rhs = np.ascontiguousarray(np.random.default_rng(0).normal(size=(solver.n_verts, 3)))
-        out = np.empty_like(rhs)
+        rhs = torch.from_numpy(np.random.default_rng(0).normal(size=(solver.n_verts, 3)))
+        out = torch.empty_like(rhs)
         raw = _mean_time(lambda: solver._factor.solve(rhs, out), repeats)
-        Jn = np.asarray(solver.J0 + 0.01)
-        gn = np.random.default_rng(1).normal(size=(solver.n_verts, 3))
-        by_hand = _mean_time(lambda: (solver.forward_numpy(Jn), solver.backward_numpy(gn)), repeats)
+        dJ = torch.full((9 * solver.n_faces,), 0.01, dtype=torch.float64)
+        products = _mean_time(lambda: (solver._rhs_op @ dJ, solver._rhs_op_T @ rhs.reshape(-1)), repeats)
+        Jt = torch.from_numpy(solver.J0 + 0.01)
+        gt = torch.from_numpy(np.random.default_rng(1).normal(size=(solver.n_verts, 3)))
+        by_hand = _mean_time(lambda: (solver.forward(Jt), solver.backward(gt)), repeats)
         J = (solver.source_jacobians(torch.float32) + 0.01).requires_grad_(True)
         fwd = _mean_time(lambda: solver.solve(J), repeats)
         Vt = solver.solve(J)
         g = torch.randn_like(Vt)
         bwd = _mean_time(lambda: torch.autograd.grad(solver.solve(J), J, g), repeats) - fwd
-        rows.append((len(V), len(F), setup, raw, by_hand, fwd, bwd))
-    print(f"{'verts':>7} {'faces':>7} {'setup ms':>9} {'raw ms':>7} {'by hand ms':>10} {'fwd ms':>7} {'bwd ms':>7}"
-          f" {'(f+b)/2·raw':>12} {'(f+b)/by hand':>14}")
-    for n, m, setup, raw, by_hand, fwd, bwd in rows:
-        print(f"{n:7d} {m:7d} {setup*1e3:9.1f} {raw*1e3:7.2f} {by_hand*1e3:10.2f} {fwd*1e3:7.2f} {bwd*1e3:7.2f}"
-              f" {(fwd + bwd) / (2 * raw):12.2f} {(fwd + bwd) / by_hand:14.2f}")
+        rows.append((len(V), len(F), setup, raw, products, by_hand, fwd, bwd))
+    print(f"{'verts':>7} {'faces':>7} {'setup ms':>9} {'raw ms':>7} {'products ms':>11} {'by hand ms':>10} {'fwd ms':>7}"
+          f" {'bwd ms':>7} {'(f+b)/2·raw':>12} {'floor':>6} {'(f+b)/by hand':>14}")
+    for n, m, setup, raw, products, by_hand, fwd, bwd in rows:
+        print(f"{n:7d} {m:7d} {setup*1e3:9.1f} {raw*1e3:7.2f} {products*1e3:11.2f} {by_hand*1e3:10.2f} {fwd*1e3:7.2f}"
+              f" {bwd*1e3:7.2f} {(fwd + bwd) / (2 * raw):12.2f} {(2 * raw + products) / (2 * raw):6.2f}"
+              f" {(fwd + bwd) / by_hand:14.2f}")
     return rows
 
 
@@ -61,7 +67,6 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=50)
     args = p.parse_args()
-    torch.set_num_threads(1)
     bench(repeats=args.repeats)
 
 

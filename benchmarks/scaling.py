@@ -3,7 +3,8 @@
     python benchmarks/scaling.py [--iters 3] [-- bench flags]
 
 Runs ``mideform bench`` (the cpu preset unless flags say otherwise) in a fresh process per mesh:
-icospheres of 5,120, 20,480 and 81,920 faces and a 196,608-face subdivided cube. Prints each
+icospheres of 5,120, 20,480, 81,920 and 327,680 faces and a 196,608-face subdivided cube (a
+cube's silhouette has few edges, so compare spheres with spheres). Prints each
 stage, the ratio of each size's iteration time to the 5,120-face one, and the peak memory (max
 RSS of the process).
 """
@@ -15,7 +16,7 @@ from pathlib import Path
 from speed_compare import bench
 
 ROOT = Path(__file__).resolve().parents[1]
-MESHES = (("sphere", 4, 5120), ("sphere", 5, 20480), ("sphere", 6, 81920), ("cube", 7, 196608))
+MESHES = (("sphere", 4, 5120), ("sphere", 5, 20480), ("sphere", 6, 81920), ("cube", 7, 196608), ("sphere", 7, 327680))
 
 
 def main():

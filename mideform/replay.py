@@ -56,7 +56,7 @@ def _read_run(run_dir: Path):
         raise RunError(f"{run_dir / RUN_FILE}: unreadable; give the folder of a mideform deform run") from None
     if not (run_dir / CHECKPOINT).is_file():
         raise RunError(f"{run_dir}: no {CHECKPOINT}; the run has not finished an iteration")
-    state = torch.load(run_dir / CHECKPOINT, weights_only=True)["state"]
+    state = torch.load(run_dir / CHECKPOINT, weights_only=True, map_location="cpu")["state"]  # a GPU run, too
     mesh = Path(meta.get("mesh", ""))
     if mesh.is_file():
         loaded, _ = load_input(mesh)

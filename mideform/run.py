@@ -204,7 +204,7 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
     deformation = Deformation(V_unit, loaded.F, cfg, encoder, constraints, targets, device=device)
     run = _Run(out, cfg, loaded, transform, deformation, encoder)
     if do_resume:
-        ckpt = torch.load(out / CHECKPOINT, weights_only=True)
+        ckpt = torch.load(out / CHECKPOINT, weights_only=True, map_location=deformation.device)  # resumable elsewhere
         run.deformation.load_state_dict(ckpt["state"])
         run.done, run.wall = int(ckpt["iterations_done"]), float(ckpt["wall_s"])
         run.best = ckpt.get("best", {})

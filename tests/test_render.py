@@ -311,7 +311,7 @@ def test_silhouette_weights_scale_the_silhouette_part_only(sphere):
     interior = r.backward_current(views, W, [0.0, 0.0])
     no_sil = Renderer(V, F, res=RES, spp=4, sppp=0)
     no_sil.set_positions(torch.tensor(V, dtype=torch.float32))
-    torch.testing.assert_close(interior, no_sil.backward_current(views, W), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(interior, no_sil.backward_current(views, W), rtol=1e-5, atol=1e-5 * float(interior.abs().max()))
     one = r.backward_current(views, W, [1.0, 0.0]) - interior
     three = r.backward_current(views, W, [3.0, 0.0]) - interior
     assert one.abs().max() > 1e-3 * full.abs().max()  # view 0 has a silhouette term

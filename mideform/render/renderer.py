@@ -1,12 +1,15 @@
-"""Differentiable rendering of a deforming mesh with Mitsuba 3 (``llvm_ad_rgb``), bridged to torch.
+"""Differentiable rendering of a deforming mesh with Mitsuba 3, bridged to torch.
 
 A ``Renderer`` holds one Mitsuba scene (loaded from a scene XML in ``scenes/``, the mesh inserted
-by code) and renders it from ``Camera``s. Vertex positions come from a torch tensor; gradients flow
-back through ``dr.wrap`` with the ``direct_projective`` integrator, so silhouettes contribute.
+by code) and renders it from ``Camera``s, on the CPU (``llvm_ad_rgb``) or CUDA (``cuda_ad_rgb``).
+Vertex positions come from a torch tensor and go into the scene once (``set_positions``) for
+every render, adjoint and visibility query of them; images and gradients pass between Dr.Jit and
+torch through DLPack, without a copy to the host. The ``direct_projective`` integrator gives
+silhouette gradients.
 
-Mitsuba's backward pass re-renders the *current* scene: call ``.backward()`` on what depends on a
-view before rendering the next one. ``mideform.render.differentiable.render_views`` renders a batch
-of views as one torch op whose backward calls ``Renderer.backward`` per view.
+Mitsuba's backward pass re-renders the *current* scene: each view's adjoint is taken with that
+view's camera and background set. ``mideform.render.differentiable.render_views`` renders a
+batch of views as one torch op whose backward sums the views' adjoints (``backward_current``).
 """
 from __future__ import annotations
 
