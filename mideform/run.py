@@ -161,6 +161,7 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
     input, ``Interrupted`` after Ctrl-C (outputs and checkpoint written).
     """
     from .guidance.encoders import EncoderError, auto_encoder, load_encoder
+    from .guidance.encoders.specs import BUNDLED, unknown_words
 
     if isinstance(encoder, str):  # a spec, like --encoder; else an Encoder object (or None)
         settings["encoder"], encoder = encoder, None
@@ -193,8 +194,11 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         encoder = load_encoder(cfg.encoder)
     for p in (*cfg.prompt, *filter(None, [cfg.base_prompt])):
         encoder.check_prompt(p)
+    vocabulary_note = unknown_words([*cfg.prompt, cfg.base_prompt]) if getattr(encoder, "name", None) == BUNDLED else None
     if cfg.vc:
         encoder.check_stride(cfg.vc_stride)  # before any output, not at the first view-consistency step
+    if vocabulary_note:  # the run goes on: the words still tokenize
+        print(f"mideform: {vocabulary_note}", file=sys.stderr)
     if cfg.device == "auto":  # after every check of the input: a refused run prints only its error
         print(f"mideform: device {device}" + (f" ({why})" if why else ""), file=sys.stderr)
     out.mkdir(parents=True, exist_ok=True)

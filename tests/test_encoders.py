@@ -378,3 +378,25 @@ def test_one_pass_embedding_and_tokens_match_separate_calls():
     emb8, tokens8 = enc.encode_image_and_tokens(images, stride=8, block=1)
     assert emb8 is None
     torch.testing.assert_close(tokens8, enc.patch_tokens(images, stride=8, block=1))
+
+
+def test_the_bundled_model_names_the_words_it_never_saw(capsys, tmp_path):
+    """With the bundled model (what auto falls back to without CLIP weights), one line names the
+    prompt's words absent from its training captions, and the run goes on."""
+    from mideform.geometry.shapes import icosphere
+    from mideform.guidance.encoders.specs import bundled_vocabulary, unknown_words
+    from mideform.run import deform
+
+    known, data = bundled_vocabulary()
+    assert {"tall", "sphere", "cube", "twisted", "a"} <= known and "giraffe" not in known
+    assert unknown_words(["a tall sphere", "a sphere", None]) is None
+    line = unknown_words(["a tall giraffe", "a cow"])
+    assert line.startswith("the bundled encoder never saw 'giraffe', 'cow' in training") and "box, sphere" in line
+    summary = deform(icosphere(1), "a tall giraffe", "a cow", tmp_path / "o", preset="tiny", encoder="bundled",
+                     iters=1, progress=False, images=False)
+    err = capsys.readouterr().err.splitlines()
+    assert [l for l in err if "never saw" in l] == [f"mideform: {line}"]
+    assert summary["iterations_done"] == 1 and summary["encoder"]["name"] == "bundled"
+    deform(icosphere(1), "a tall sphere", "a sphere", tmp_path / "p", preset="tiny", encoder="bundled", iters=1,
+           progress=False, images=False)
+    assert "never saw" not in capsys.readouterr().err

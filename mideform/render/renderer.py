@@ -221,6 +221,7 @@ class Renderer:
                 dr.enqueue(dr.ADMode.Backward, img)
                 dr.traverse(dr.ADMode.Backward, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
                 del img
+                dr.eval()  # as render_backward does: one view's kernels at a time
             else:
                 integrator.render_backward(self.scene, self.params, g, sensor=0, seed=int(seed) + 1, spp=0)
         grad = dr.grad(self._pos).torch().reshape(-1, 3).clone()
@@ -248,6 +249,7 @@ class Renderer:
                 dr.enqueue(dr.ADMode.Backward, img)
                 dr.traverse(dr.ADMode.Backward, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
                 del img
+                dr.eval()
         grad = dr.grad(self._pos).torch().reshape(-1, 3).clone()
         dr.clear_grad(self._pos)
         return grad

@@ -14,6 +14,7 @@ Weights for a tag are looked up by ``weights`` (local caches only, unless MIDEFO
 from __future__ import annotations
 
 import os
+import re
 
 import open_clip
 import torch
@@ -107,6 +108,34 @@ def bundled_encoder(device: torch.device | str | None = None) -> ClipEncoder:
     with open(meta_path) as f:
         config = json.load(f)["model_config"]
     return ClipEncoder(BUNDLED, BUNDLED_WEIGHTS, device, config=config)
+
+
+def _words(text: str) -> list[str]:
+    return re.findall(r"[a-z]+", text.lower())
+
+
+def bundled_vocabulary() -> tuple[frozenset[str], dict]:
+    """(every word of the bundled model's training captions, its ``data`` record: families, sizes, …).
+
+    The bundled model tokenizes like CLIP, so any word gets tokens; only these were trained on.
+    """
+    import json
+
+    with open(BUNDLED_WEIGHTS.replace(".safetensors", ".json")) as f:
+        data = json.load(f).get("data", {})
+    return frozenset(w for c in data.get("train_captions", ()) for w in _words(c)), data
+
+
+def unknown_words(prompts) -> str | None:
+    """One line naming the words of ``prompts`` the bundled model never saw in training, and what it
+    knows; None when it knows every word."""
+    known, data = bundled_vocabulary()
+    unknown = list(dict.fromkeys(w for p in prompts if p for w in _words(p) if w not in known))
+    if not unknown:
+        return None
+    groups = [", ".join(data[k]) for k in ("families", "sizes", "deforms", "surfaces") if data.get(k)]
+    return (f"the bundled encoder never saw {', '.join(repr(w) for w in unknown)} in training, so "
+            f"{'it means' if len(unknown) == 1 else 'they mean'} little to it; it knows {'; '.join(groups)}")
 
 
 def auto_encoder(device: torch.device | str | None = None) -> tuple[ClipEncoder, str | None]:
