@@ -199,60 +199,50 @@ class Renderer:
         none). Weights k/j on j of k views chosen at random keep the sum unbiased.
         """
         dr, mi = self.dr, self.mi
-        dr.clear_grad(self._pos)
         integrator = self.integrator if self.integrator is not None else self.scene.integrator()
-        if silhouette_weights is not None and any(w != 1.0 for w in silhouette_weights):
-            return self._backward_split(views, grad_images, silhouette_weights, integrator)
-        pad = torch.zeros(grad_images.shape[:-1] + (self._channels - 3,), dtype=torch.float32, device=self.device)
+        split = silhouette_weights is not None and any(w != 1.0 for w in silhouette_weights)
+        parts = self._split_integrators(integrator) if split else None
+        weights = silhouette_weights if split else [1.0] * len(views)
         # Mitsuba's render_backward traverses with the default flags, which also clear the AD
         # edges from the positions to what the mesh derives from them at upload, so a second view
         # of the same upload would lose its gradient. For the projective integrators (no
         # radiative backprop) the same adjoint is taken here with those edges kept; any other
         # integrator gets the positions uploaded again for each view.
-        own = hasattr(integrator, "render_ad") and getattr(integrator, "radiative_backprop", True) is False
-        for n, ((camera, background, seed), g) in enumerate(zip(views, grad_images)):
+        own = split or (hasattr(integrator, "render_ad") and getattr(integrator, "radiative_backprop", True) is False)
+        dr.clear_grad(self._pos)
+        pad = torch.zeros(grad_images.shape[1:-1] + (self._channels - 3,), dtype=torch.float32, device=self.device)
+        for n, ((camera, background, seed), g, w) in enumerate(zip(views, grad_images, weights)):
             if n and not own:
                 self._upload(self._uploaded, keep_grad=True)
             self.set_view(camera, background)
-            g = mi.TensorXf(torch.cat([g.detach().to(dtype=torch.float32, device=self.device), pad[0]], dim=-1).contiguous())
-            if own:
-                img = integrator.render_ad(self.scene, 0, int(seed) + 1, 0, dr.ADMode.Backward)
-                dr.set_grad(img, g)
-                dr.enqueue(dr.ADMode.Backward, img)
-                dr.traverse(dr.ADMode.Backward, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
-                del img
-                dr.eval()  # as render_backward does: one view's kernels at a time
-            else:
-                integrator.render_backward(self.scene, self.params, g, sensor=0, seed=int(seed) + 1, spp=0)
+            g = torch.cat([g.detach().to(dtype=torch.float32, device=self.device), pad], dim=-1)
+            # the full adjoint, or the interior one plus the silhouette one times the view's weight
+            for part, scale in ((integrator, 1.0),) if parts is None else zip(parts, (1.0, float(w))):
+                if scale == 0.0:
+                    continue
+                grad_in = mi.TensorXf((g * scale).contiguous())
+                if own:
+                    img = part.render_ad(self.scene, 0, int(seed) + 1, 0, dr.ADMode.Backward)
+                    dr.set_grad(img, grad_in)
+                    dr.enqueue(dr.ADMode.Backward, img)
+                    dr.traverse(dr.ADMode.Backward, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+                    del img
+                    dr.eval()  # as render_backward does: one view's kernels at a time
+                else:
+                    part.render_backward(self.scene, self.params, grad_in, sensor=0, seed=int(seed) + 1, spp=0)
         grad = dr.grad(self._pos).torch().reshape(-1, 3).clone()
         dr.clear_grad(self._pos)
         return grad
 
-    def _backward_split(self, views, grad_images, weights, integrator) -> torch.Tensor:
-        """``backward_current`` with the interior and silhouette derivatives taken apart, the latter weighted."""
-        dr, mi = self.dr, self.mi
+    def _split_integrators(self, integrator) -> tuple:
+        """(interior-only, silhouette-only) ``direct_projective`` integrators at this renderer's spp."""
         if self._split is None:
             if type(integrator).__name__ != "DirectProjectiveIntegrator":
                 raise SceneError(f"{self.scene_path}: its integrator ({type(integrator).__name__}) cannot take the "
                                  "silhouette pass apart; use --silhouette-views 1")
-            self._split = tuple(mi.load_dict({"type": "direct_projective", "sppc": c, "sppp": p, "sppi": 0})
+            self._split = tuple(self.mi.load_dict({"type": "direct_projective", "sppc": c, "sppp": p, "sppi": 0})
                                 for c, p in ((self.spp, 0), (0, self.sppp)))
-        pad = torch.zeros(grad_images.shape[1:-1] + (self._channels - 3,), dtype=torch.float32, device=self.device)
-        for (camera, background, seed), g, w in zip(views, grad_images, weights):
-            self.set_view(camera, background)
-            g = torch.cat([g.detach().to(dtype=torch.float32, device=self.device), pad], dim=-1)
-            for part, scale in zip(self._split, (1.0, float(w))):
-                if scale == 0.0:
-                    continue
-                img = part.render_ad(self.scene, 0, int(seed) + 1, 0, dr.ADMode.Backward)
-                dr.set_grad(img, mi.TensorXf((g * scale).contiguous()))
-                dr.enqueue(dr.ADMode.Backward, img)
-                dr.traverse(dr.ADMode.Backward, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
-                del img
-                dr.eval()
-        grad = dr.grad(self._pos).torch().reshape(-1, 3).clone()
-        dr.clear_grad(self._pos)
-        return grad
+        return self._split
 
     def render_layers(self, V, camera: Camera, background=None, seed: int = 0) -> dict[str, np.ndarray]:
         """Linear, unclamped layers of one view, for EXR files (no gradients).
