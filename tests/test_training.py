@@ -78,3 +78,45 @@ def test_rounded_captions_label_plain_flat_faced_shapes_by_their_edges():
     imgs, labels = tb.make_images(train, 0, 1, 16, 1, 0, "test", rounded_captions=12, plain_shapes=6)
     extra = labels[len(train):]
     assert len(imgs) == len(train) + 6 and all(train[k][1] is None and train[k][2] is None for k in extra)
+
+
+def test_training_on_objects_with_generic_captions_scores_every_split(tmp_path):
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "2", "--shapes", "6", "--objects", "9",
+                           "--held-out", "4", "--held-out-objects", "3", "--generic", "0.3", "--held-out-instances", "1",
+                           "--eval-every", "0", "--batch", "6", "--res", "32", "--views", "1",
+                           "--reference-meshes", str(tmp_path / "none"), "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=1800)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    meta = json.loads((tmp_path / "bundled.json").read_text())
+    train, held = meta["data"]["train_captions"], meta["data"]["held_out_captions"]
+    assert {"a tall chair", "a twisted vase", "a bumpy cow", "a tall object", "an object", "a cube"} <= set(train)
+    assert len(held) == 4 + 3 and not set(held) & set(train)
+    assert sum(c.split()[-1] not in ("box", "sphere", "cylinder", "cone", "torus", "pyramid", "capsule", "disc")
+               for c in held) == 3  # three of them are the objects'
+    assert set(meta["scores"]) == {"held_out_captions", "seen_captions_new_shapes", "held_out_object_captions",
+                                   "seen_object_captions_new_shapes", "held_out_parameter_ranges", "generic_captions"}
+    assert meta["scores"]["generic_captions"]["n_captions"] == 35  # 5 sizes (with none) × 7 modifiers (with none)
+    md = (tmp_path / "bundled.md").read_text()
+    assert "CC0" in md and "spot" in md and "--objects 9" in md and "--generic 0.3" in md
+
+
+def test_reproduce_replays_the_shipped_chain_in_order(tmp_path):
+    """``training/reproduce.py`` turns bundled.json's chain into one command per stage, each starting
+    from the weights of the one before; the shipped folder is refused as the output."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("reproduce", SCRIPT.parent / "reproduce.py")
+    rp = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rp)
+    meta = json.loads(rp.SHIPPED.read_text())
+    cmds = rp.commands(meta, tmp_path)
+    assert len(cmds) == len(rp.stages(meta)) >= 2
+    assert "--init" not in cmds[0]
+    for before, after in zip(cmds, cmds[1:]):
+        assert after[after.index("--init") + 1] == str(Path(before[before.index("--out") + 1]) / "bundled.safetensors")
+    assert cmds[-1][cmds[-1].index("--out") + 1] == str(tmp_path)
+    steps = [int(c[c.index("--steps") + 1]) for c in cmds]
+    assert steps == [s["steps"] for s in rp.stages(meta)]
+    refused = subprocess.run([sys.executable, str(SCRIPT.parent / "reproduce.py"), "--out", str(rp.SHIPPED.parent),
+                              "--dry-run"], capture_output=True, text=True, timeout=120)
+    assert refused.returncode != 0 and "shipped weights' folder" in refused.stderr

@@ -51,6 +51,11 @@ from mideform.render.renderer import Renderer
 from mideform.geometry.shapes import icosphere
 from training.families import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
                                attributed_shape, caption, torus)
+from training.objects import OBJECTS, SPOT, attributed_object
+
+OBJECT_FAMILIES = OBJECTS + (SPOT,)  # written here (objects.py) and spot the cow (CC0)
+GENERIC = "object"  # the noun of the generic captions: "a tall object"
+ALL_FAMILIES = FAMILIES + OBJECT_FAMILIES + (GENERIC,)  # the attribute heads' family vocabulary
 
 MODEL_CONFIG = {
     "embed_dim": 128,
@@ -63,24 +68,43 @@ MODEL_CONFIG = {
 }
 
 
-def combos(rounded_captions: float = 0.0):
+def combos(rounded_captions: float = 0.0, objects: bool = False):
     """Every (family, size, modifier) with its caption; with ``rounded_captions`` also the plain
-    flat-faced shapes with rounded edges ("a rounded cube"), last, so the others keep their order."""
-    out = []
-    for fam, size, mod in itertools.product(FAMILIES, (None,) + SIZES, (None,) + DEFORMS + SURFACES):
-        out.append((fam, size, mod, caption(fam, size, mod)))
+    flat-faced shapes with rounded edges ("a rounded cube"), then with ``objects`` the object
+    families' (``OBJECT_FAMILIES``), last, so the others keep their order."""
+    attrs = list(itertools.product((None,) + SIZES, (None,) + DEFORMS + SURFACES))
+    out = [(fam, size, mod, caption(fam, size, mod)) for fam in FAMILIES for size, mod in attrs]
     if rounded_captions:
         out += [(fam, None, None, caption(fam, rounded=True)) for fam in FLAT_FACED]
+    if objects:
+        out += [(fam, size, mod, caption(fam, size, mod)) for fam in OBJECT_FAMILIES for size, mod in attrs]
     return out
 
 
-def split_combos(n_held_out: int, seed: int, rounded_captions: float = 0.0):
+def generic_caption(size: str | None, modifier: str | None) -> str:
+    """The generic form of a caption: 'a tall object', 'a twisted object', 'an object'."""
+    return caption(GENERIC, size, modifier)
+
+
+def split_combos(n_held_out: int, seed: int, rounded_captions: float = 0.0, held_out_objects: int = 0,
+                 objects: bool = False):
     """(train combos, held-out combos): held-out ones have both a size and a modifier, so each of
-    their words is trained on in other combinations but the combination itself never is."""
-    all_c = combos(rounded_captions)
-    both = [c for c in all_c if c[1] is not None and c[2] is not None and c[3].split()[-1] != "disc"]
+    their words is trained on in other combinations but the combination itself never is.
+    ``n_held_out`` primitive combinations (drawn as before objects existed), then ``held_out_objects``
+    of the object families' (from their own stream)."""
+    all_c = combos(rounded_captions, objects)
+
+    def both(fams):
+        return [c for c in all_c if c[0] in fams and c[1] is not None and c[2] is not None
+                and c[3].split()[-1] != "disc"]
+
+    prim = both(FAMILIES)
     rng = np.random.default_rng(seed)
-    held = [both[i] for i in sorted(rng.choice(len(both), n_held_out, replace=False))]
+    held = [prim[i] for i in sorted(rng.choice(len(prim), n_held_out, replace=False))]
+    if objects and held_out_objects:
+        obj = both(OBJECT_FAMILIES)
+        rng = np.random.default_rng(seed + 1000)
+        held += [obj[i] for i in sorted(rng.choice(len(obj), held_out_objects, replace=False))]
     held_caps = {c[3] for c in held}
     return [c for c in all_c if c[3] not in held_caps], held
 
@@ -89,9 +113,13 @@ class ShapeRenderer:
     """Renders attributed shapes: one scene per topology (icosphere-mapped families, torus)."""
 
     def __init__(self, res: int, spp: int, camera: str = "framed", rounded: float = ROUNDED,
-                 rounded_captions: float = 0.0, elev_beta: float = REFERENCE_ELEV_BETA, mild: float = 0.0):
+                 rounded_captions: float = 0.0, elev_beta: float = REFERENCE_ELEV_BETA, mild: float = 0.0,
+                 band: str = "train"):
+        self.res, self.spp = res, spp
         self.sphere = Renderer(*icosphere(4), res=res, spp=spp)
         self.torus = Renderer(*torus(), res=res, spp=spp)
+        self.objects = {}  # one scene per object family (its topology never changes)
+        self.band = band  # objects' parameter ranges: "train" or "held" (objects.BANDS)
         self.camera = camera
         self.rounded = rounded
         self.rounded_captions = rounded_captions
@@ -123,9 +151,15 @@ class ShapeRenderer:
 
     def render(self, combo, rng, n_views: int) -> list[np.ndarray]:
         fam, size, mod, _ = combo
-        V, _ = attributed_shape(fam, size, mod, rng, rounded=self.rounded, edges=self.edges(combo, rng),
-                                mild=self.mild)
-        r = self.torus if fam == "torus" else self.sphere
+        if fam in OBJECT_FAMILIES:
+            V, F = attributed_object(fam, size, mod, rng, band=self.band)
+            if fam not in self.objects:
+                self.objects[fam] = Renderer(V, F, res=self.res, spp=self.spp)
+            r = self.objects[fam]
+        else:
+            V, _ = attributed_shape(fam, size, mod, rng, rounded=self.rounded, edges=self.edges(combo, rng),
+                                    mild=self.mild)
+            r = self.torus if fam == "torus" else self.sphere
         Vt = torch.tensor(V, dtype=torch.float32)
         imgs = []
         with torch.no_grad():
@@ -135,12 +169,13 @@ class ShapeRenderer:
 
 
 def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="framed", rounded=ROUNDED,
-                rounded_captions=0.0, plain_shapes=0, elev_beta=REFERENCE_ELEV_BETA, mild=0.0):
+                rounded_captions=0.0, plain_shapes=0, elev_beta=REFERENCE_ELEV_BETA, mild=0.0, band="train"):
     """(images (N,res,res,3) uint8, caption index (N,)) for n_shapes shapes drawn from combo_list
     (each combo once when n_shapes is not larger), then ``plain_shapes`` more drawn from its combos
-    without size or modifier ("a cube", "a rounded cube", "a sphere", …)."""
+    without size or modifier ("a cube", "a rounded cube", "a sphere", …). ``band``: the objects'
+    parameter ranges (``training.objects.BANDS``)."""
     rng = np.random.default_rng(seed)
-    sr = ShapeRenderer(res, spp, camera, rounded, rounded_captions, elev_beta, mild)
+    sr = ShapeRenderer(res, spp, camera, rounded, rounded_captions, elev_beta, mild, band)
     imgs, labels = [], []
     picks = rng.integers(len(combo_list), size=n_shapes) if n_shapes > len(combo_list) else np.arange(len(combo_list))
     if plain_shapes:
@@ -157,14 +192,25 @@ def to_batch(imgs: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(imgs).permute(0, 3, 1, 2).float() / 255.0
 
 
-ATTRIBUTE_SIZES = (len(FAMILIES), 1 + len(SIZES), 1 + len(DEFORMS) + len(SURFACES))
+ATTRIBUTE_SIZES = (len(ALL_FAMILIES), 1 + len(SIZES), 1 + len(DEFORMS) + len(SURFACES))
 
 
 def _attribute_labels(combo_list) -> torch.Tensor:
     """(len(combo_list), 3) long: family, size (0 = none) and modifier (0 = none) of each combo."""
     mods = DEFORMS + SURFACES
-    return torch.tensor([[FAMILIES.index(f), 0 if sz is None else 1 + SIZES.index(sz), 0 if m is None else 1 + mods.index(m)]
+    return torch.tensor([[ALL_FAMILIES.index(f), 0 if sz is None else 1 + SIZES.index(sz), 0 if m is None else 1 + mods.index(m)]
                          for f, sz, m, _ in combo_list])
+
+
+def with_generic(train_c):
+    """(captions, generic index (len(train_c),), generic combos): the training captions followed by
+    the generic ones ('a tall object'); each combo's generic caption, by index into the captions."""
+    gen = list(dict.fromkeys(generic_caption(c[1], c[2]) for c in train_c if c[0] in OBJECT_FAMILIES + FAMILIES))
+    caps = [c[3] for c in train_c] + [g for g in gen if g not in {c[3] for c in train_c}]
+    index = {c: i for i, c in enumerate(caps)}
+    gen_combos = [(GENERIC, sz, m, generic_caption(sz, m)) for sz, m in
+                  dict.fromkeys((c[1], c[2]) for c in train_c if generic_caption(c[1], c[2]) in gen)]
+    return caps, torch.tensor([index[generic_caption(c[1], c[2])] for c in train_c]), gen_combos
 
 
 def augment(x: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
@@ -210,18 +256,26 @@ def retrieval(enc: ClipEncoder, imgs, labels, captions) -> dict:
 def _load_or_render(args, train_c) -> dict:
     """The rendered data set, from ``--cache`` if it was made with the same settings."""
     key = {k: getattr(args, k) for k in ("shapes", "views", "res", "spp", "held_out", "held_out_instances", "seed",
-                                         "camera", "rounded", "rounded_captions", "plain_shapes", "elev_beta", "mild")}
+                                         "camera", "rounded", "rounded_captions", "plain_shapes", "elev_beta", "mild",
+                                         "objects", "held_out_objects")}
     cache = Path(args.cache) if args.cache else None
     if cache is not None and cache.is_file():
         with np.load(cache, allow_pickle=False) as z:
             if json.loads(str(z["key"])) == key:
                 return {k: z[k] for k in z.files if k != "key"}
-    imgs, labels = make_images(train_c, args.shapes, args.views, args.res, args.spp, args.seed, "render train",
-                               args.camera, args.rounded, args.rounded_captions, args.plain_shapes, args.elev_beta,
-                               args.mild)
-    evals = _eval_sets(vars(args))
-    (ev_seen, ev_seen_lab), (ev_held, ev_held_lab) = evals["seen_captions_new_shapes"], evals["held_out_captions"]
-    data = dict(imgs=imgs, labels=labels, ev_seen=ev_seen, ev_seen_lab=ev_seen_lab, ev_held=ev_held, ev_held_lab=ev_held_lab)
+    prim = [k for k, c in enumerate(train_c) if c[0] not in OBJECT_FAMILIES]
+    imgs, labels = make_images([train_c[k] for k in prim], args.shapes, args.views, args.res, args.spp, args.seed,
+                               "render train", args.camera, args.rounded, args.rounded_captions, args.plain_shapes,
+                               args.elev_beta, args.mild)
+    labels = np.asarray(prim)[labels]
+    if args.objects:
+        obj = [k for k, c in enumerate(train_c) if c[0] in OBJECT_FAMILIES]
+        oi, ol = make_images([train_c[k] for k in obj], args.objects, args.views, args.res, args.spp, args.seed + 500,
+                             "render train objects", args.camera)
+        imgs, labels = np.concatenate([imgs, oi]), np.concatenate([labels, np.asarray(obj)[ol]])
+    data = dict(imgs=imgs, labels=labels)
+    for name, (ev, lab, _) in _eval_sets(vars(args)).items():
+        data[f"ev_{name}"], data[f"lab_{name}"] = ev, lab
     if cache is not None:
         np.savez(cache, key=json.dumps(key), **data)
     return data
@@ -231,13 +285,15 @@ def train(args):
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     t0 = time.time()
-    train_c, held_c = split_combos(args.held_out, args.seed, args.rounded_captions)
-    train_caps = [c[3] for c in train_c]
+    train_c, held_c = split_combos(args.held_out, args.seed, args.rounded_captions, args.held_out_objects,
+                                   bool(args.objects))
+    train_caps, generic_of, generic_c = with_generic(train_c) if args.generic else ([c[3] for c in train_c], None, [])
     held_caps = [c[3] for c in held_c]
     data = _load_or_render(args, train_c)
     imgs, labels = data["imgs"], data["labels"]
-    ev_seen, ev_seen_lab = data["ev_seen"], data["ev_seen_lab"]
-    ev_held, ev_held_lab = data["ev_held"], data["ev_held_lab"]
+    captions = _eval_captions(vars(args))
+    eval_sets = {name: (data[f"ev_{name}"], data[f"lab_{name}"], captions[name]) for name in captions}
+    ev_held, ev_held_lab, _ = eval_sets["held_out_captions"]
     t_data = time.time() - t0
 
     init = _init_record(args.init) if args.init else None  # read before --out's files are replaced
@@ -248,7 +304,8 @@ def train(args):
     tokens = enc.tokenizer(train_caps)
     # Attribute heads (training only, not shipped): both embeddings must say the family, size and
     # modifier linearly, which is what lets an unseen combination of seen words match its images.
-    attr = _attribute_labels(train_c)  # (captions, 3) indices into the three vocabularies
+    attr = _attribute_labels(train_c + [c for c in generic_c if c[3] not in {t[3] for t in train_c}])
+    # (captions, 3) indices into the three vocabularies
     heads = torch.nn.ModuleList(torch.nn.Linear(MODEL_CONFIG["embed_dim"], n) for n in ATTRIBUTE_SIZES)
     params = list(model.parameters()) + list(heads.parameters())
     opt = torch.optim.AdamW(params, lr=args.lr, weight_decay=0.05)
@@ -266,11 +323,20 @@ def train(args):
         img = F.normalize(model.encode_image(enc.preprocess(x)), dim=-1)
         txt = F.normalize(model.encode_text(tokens), dim=-1)
         logits = model.logit_scale.exp().clamp(max=100) * img @ txt.T  # (batch, captions)
-        loss_i2t = F.cross_entropy(logits, y)
-        cols = logits[:, y].T  # (batch captions, batch images)
-        same = (y[:, None] == y[None, :]).float()
-        loss_t2i = -(same / same.sum(1, keepdim=True) * F.log_softmax(cols, dim=1)).sum(1).mean()
-        loss_attr = sum(F.cross_entropy(h(img), attr[y, k]) + F.cross_entropy(h(txt), attr[:, k])
+        if generic_of is None:
+            loss_i2t = F.cross_entropy(logits, y)
+        else:  # an image has two right captions, its own and the generic one ("a tall object")
+            target = torch.zeros_like(logits)
+            target[torch.arange(len(y)), y] = 1 - args.generic
+            target[torch.arange(len(y)), generic_of[y]] += args.generic
+            loss_i2t = -(target * F.log_softmax(logits, dim=1)).sum(1).mean()
+        loss_t2i = 0.0
+        for lab in ((y,) if generic_of is None else (y, generic_of[y])):
+            cols = logits[:, lab].T  # (batch captions, batch images)
+            same = (lab[:, None] == lab[None, :]).float()
+            loss_t2i = loss_t2i - (same / same.sum(1, keepdim=True) * F.log_softmax(cols, dim=1)).sum(1).mean()
+        loss_t2i = loss_t2i / (1 if generic_of is None else 2)
+        loss_attr = sum(F.cross_entropy(h(img), attr[y, k]) + F.cross_entropy(h(txt), attr[:len(txt), k])
                         for k, h in enumerate(heads)) / len(heads)
         loss = 0.5 * (loss_i2t + loss_t2i) + args.attr_weight * loss_attr
         opt.zero_grad(set_to_none=True)
@@ -285,7 +351,7 @@ def train(args):
             bar.set_postfix(loss=f"{float(loss.detach()):.3f}", acc=f"{acc:.2f}")
         if args.eval_every and (step + 1) % args.eval_every == 0:
             model.eval()
-            scores = retrieval(enc, ev_held, ev_held_lab, held_caps)
+            scores = retrieval(enc, *eval_sets["held_out_captions"])
             tqdm.write(f"step {step + 1}: held-out {json.dumps(scores)}")
             curve[-1]["held_out_image_to_text_R@1"] = scores["image_to_text_R@1"]
             curve[-1]["held_out_text_to_image_R@1"] = scores["text_to_image_R@1"]
@@ -293,8 +359,7 @@ def train(args):
     t_train = time.time() - t1
     model.eval()
     model.requires_grad_(False)
-    scores = {"held_out_captions": retrieval(enc, ev_held, ev_held_lab, held_caps),
-              "seen_captions_new_shapes": retrieval(enc, ev_seen, ev_seen_lab, train_caps)}
+    scores = {name: retrieval(enc, *sets) for name, sets in eval_sets.items()}
     print(json.dumps(scores, indent=2))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -302,10 +367,13 @@ def train(args):
     save_file(state, str(out / "bundled.safetensors"))
     meta = {
         "model_config": MODEL_CONFIG,
-        "data": {"families": FAMILIES, "sizes": SIZES, "deforms": DEFORMS, "surfaces": SURFACES,
+        "data": {"families": FAMILIES, "objects": OBJECT_FAMILIES if args.objects else (),
+                 "sizes": SIZES, "deforms": DEFORMS, "surfaces": SURFACES,
+                 "generic": GENERIC if args.generic else None,
                  "train_captions": train_caps, "held_out_captions": held_caps, "train_images": int(len(imgs)),
-                 "shapes": args.shapes, "views_per_shape": args.views, "render_res": args.res, "spp": args.spp,
-                 "eval_images_held_out": int(len(ev_held)), "eval_images_seen": int(len(ev_seen))},
+                 "shapes": args.shapes, "object_shapes": args.objects, "views_per_shape": args.views,
+                 "render_res": args.res, "spp": args.spp,
+                 "eval_images": {name: int(len(sets[0])) for name, sets in eval_sets.items()}},
         "settings": {k: v for k, v in vars(args).items() if k != "out"},
         "curve": curve,
         "scores": scores,
@@ -317,7 +385,7 @@ def train(args):
     (out / "bundled.json").write_text(json.dumps(meta, indent=1) + "\n")
     print(f"wrote {out / 'bundled.safetensors'} ({(out / 'bundled.safetensors').stat().st_size / 1e6:.1f} MB) "
           f"and {out / 'bundled.json'}; data {t_data:.0f} s, training {t_train:.0f} s")
-    return report(out, {"held_out_captions": (ev_held, ev_held_lab), "seen_captions_new_shapes": (ev_seen, ev_seen_lab)})
+    return report(out, eval_sets, args.reference_meshes)
 
 
 def _init_record(path: str) -> dict:
@@ -368,34 +436,85 @@ def _command(settings: dict) -> str:
     """The command line of a run's settings."""
     flags = []
     for k, v in settings.items():
-        if k in ("cache", "threads", "out", "report_only") or v is None or v is False:
+        if k in ("cache", "threads", "out", "report_only", "reference_meshes") or v is None or v is False \
+                or (k in ("objects", "held_out_objects", "generic") and not v):
             continue
         flags.append(f"--{k.replace('_', '-')}" + ("" if v is True else f" {v!r}" if isinstance(v, float) else f" {v}"))
     return "python training/train_bundled.py " + " ".join(flags)
 
 
-def _eval_sets(settings: dict) -> dict:
-    """The evaluation renders of a run with these settings (fixed seeds; ``_load_or_render`` caches them)."""
+def _splits(settings: dict) -> dict:
+    """{split name: (combos, [(seed, band), …] one per rendering of each combo)} of a run's evaluation
+    sets, and "generic_captions" → None (it re-labels the seen objects' images)."""
     rc = settings.get("rounded_captions", 0.0)  # weights trained before "a rounded cube"
+    objects = bool(settings.get("objects", 0))  # weights trained before objects
+    train_c, held_c = split_combos(settings["held_out"], settings["seed"], rc, settings.get("held_out_objects", 0),
+                                   objects)
+    seed, reps = settings["seed"], settings["held_out_instances"]
+    prim = lambda cs: [c for c in cs if c[0] not in OBJECT_FAMILIES]  # noqa: E731
+    obj = lambda cs: [c for c in cs if c[0] in OBJECT_FAMILIES]  # noqa: E731
+    out = {"held_out_captions": (prim(held_c), [(seed + 2 + r, "train") for r in range(reps)]),
+           "seen_captions_new_shapes": (prim(train_c), [(seed + 1, "train")])}
+    if objects:
+        out.update({"held_out_object_captions": (obj(held_c), [(seed + 102 + r, "train") for r in range(reps)]),
+                    "seen_object_captions_new_shapes": (obj(train_c), [(seed + 101, "train")]),
+                    "held_out_parameter_ranges": (obj(train_c), [(seed + 201, "held")])})
+        if settings.get("generic"):
+            out["generic_captions"] = None
+    return out
+
+
+def _generic_labels(combos_):
+    """(labels (len(combos_),), captions): each combo's generic caption, by index."""
+    caps = list(dict.fromkeys(generic_caption(c[1], c[2]) for c in combos_))
+    return np.array([caps.index(generic_caption(c[1], c[2])) for c in combos_]), caps
+
+
+def _eval_captions(settings: dict) -> dict:
+    """{split name: its captions}, without rendering."""
+    out = {}
+    for name, split in _splits(settings).items():
+        if split is None:
+            out[name] = _generic_labels(_splits(settings)["seen_object_captions_new_shapes"][0])[1]
+        else:
+            out[name] = [c[3] for c in split[0]]
+    return out
+
+
+def _eval_sets(settings: dict) -> dict:
+    """{split: (images, labels, captions)}: the evaluation renders of a run with these settings (fixed
+    seeds; ``_load_or_render`` caches them). Captions held out, seen captions on new shapes, and with
+    objects the same two for the object families, the held-out parameter ranges (``objects.BANDS``)
+    and the generic captions ('a tall object') of the seen objects' images."""
+    rc = settings.get("rounded_captions", 0.0)
     eb = settings.get("elev_beta", REFERENCE_ELEV_BETA)  # weights trained before the elevations could change
     mild = settings.get("mild", 0.0)  # weights trained before attributes could be mild
-    train_c, held_c = split_combos(settings["held_out"], settings["seed"], rc)
-    args = (settings["res"], settings["spp"])
     rounded = settings.get("rounded", 0.0)  # weights trained before edges could be rounded
-    seen = make_images(train_c, 0, 1, *args, settings["seed"] + 1, "render eval (seen captions)", settings["camera"],
-                       rounded, rc, elev_beta=eb, mild=mild)
-    held = [make_images(held_c, 0, 1, *args, settings["seed"] + 2 + rep, f"render eval (held out) {rep + 1}",
-                        settings["camera"], rounded, rc, elev_beta=eb, mild=mild) for rep in range(settings["held_out_instances"])]
-    return {"held_out_captions": (np.concatenate([h[0] for h in held]), np.concatenate([h[1] for h in held])),
-            "seen_captions_new_shapes": seen}
+    args = (settings["res"], settings["spp"])
+    out = {}
+    for name, split in _splits(settings).items():
+        if split is None:
+            imgs, lab, _ = out["seen_object_captions_new_shapes"]
+            gl, caps = _generic_labels(_splits(settings)["seen_object_captions_new_shapes"][0])
+            out[name] = (imgs, gl[lab], caps)
+            continue
+        cs, renders = split
+        parts = [make_images(cs, 0, 1, *args, sd, f"render eval ({name.replace('_', ' ')}) {i + 1}", settings["camera"],
+                             rounded, rc, elev_beta=eb, mild=mild, band=band) for i, (sd, band) in enumerate(renders)]
+        out[name] = (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]), [c[3] for c in cs])
+    return out
 
 
-def report(out: Path, eval_sets: dict | None = None) -> dict:
+def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | None = None) -> dict:
     """Score the *shipped* (float16) weights in ``out`` and write ``bundled.md`` and ``training_curve.png``.
 
-    eval_sets : {name: (images, labels)}; rendered again from bundled.json's settings when None.
+    eval_sets : {name: (images, labels, captions)}; rendered again from bundled.json's settings when None.
+    reference_meshes : folder of the reference meshes (``training/reference_meshes.py``), scored when it
+        exists (they are never trained on).
     Adds "scores_shipped" to bundled.json; returns it.
     """
+    from training.reference_meshes import reference_sets
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -406,9 +525,9 @@ def report(out: Path, eval_sets: dict | None = None) -> dict:
     settings = meta["settings"]
     eval_sets = eval_sets or _eval_sets(settings)
     enc = ClipEncoder("bundled", str(out / "bundled.safetensors"), config=meta["model_config"])
-    captions = {"held_out_captions": meta["data"]["held_out_captions"],
-                "seen_captions_new_shapes": meta["data"]["train_captions"]}
-    shipped = {name: retrieval(enc, imgs, labels, captions[name]) for name, (imgs, labels) in eval_sets.items()}
+    if reference_meshes:
+        eval_sets = {**eval_sets, **reference_sets(reference_meshes, settings["res"], settings["spp"], settings["seed"])}
+    shipped = {name: retrieval(enc, *sets) for name, sets in eval_sets.items()}
     meta["scores_shipped"] = shipped
     (out / "bundled.json").write_text(json.dumps(meta, indent=1) + "\n")
 
@@ -433,6 +552,22 @@ def report(out: Path, eval_sets: dict | None = None) -> dict:
     rows = "\n".join(f"| {name.replace('_', ' ')} | {sc['n_captions']} | {sc['n_images']} | "
                      f"{sc['image_to_text_R@1']:.3f} | {sc['image_to_text_R@5']:.3f} | "
                      f"{sc['text_to_image_R@1']:.3f} | {sc['text_to_image_R@5']:.3f} |" for name, sc in shipped.items())
+    objects_note = ""
+    if d.get("objects"):
+        objects_note = (f"\n{d['object_shapes']} more shapes (with the same views) are objects: {', '.join(d['objects'][:-1])} "
+                        "(procedural families with their parts' sizes drawn from ranges, `training/objects.py`) and "
+                        "spot the cow, with the same sizes and modifiers (surface detail along the vertex normals); "
+                        "their parameters come from the first 80 % of each range, the last 20 % is held out.")
+    if d.get("generic"):
+        objects_note += (f" Every image also answers to its generic caption (\"a tall {d['generic']}\"), with "
+                         f"weight {settings['generic']:g} in the image→text target.")
+    if objects_note:
+        objects_note += ("\n\n**Training meshes and their licences.** The primitives and the object families are "
+                         "generated by this repository's code (`training/families.py`, `training/objects.py`; MIT, "
+                         "as the package). Spot (`training/data/spot.obj`) is Keenan Crane's, from his 3D model "
+                         "repository, released under CC0 1.0 (public domain). No other mesh is trained on; the "
+                         "reference meshes of `../shared/meshes` (licences not all known) are used only for the "
+                         "held-out rows below.\n")
     runs = [meta]  # this run, then the ones it went on from (--init), newest first
     while "init" in runs[-1]:
         runs.append(runs[-1]["init"])
@@ -457,11 +592,11 @@ text transformer {meta['model_config']['text_cfg']}; embedding {meta['model_conf
 
 **Data.** {d['shapes']} procedural shapes ({', '.join(d['families'])}; sizes {', '.join(d['sizes'])};
 modifiers {', '.join(d['deforms'] + d['surfaces'])}), {d['views_per_shape']} views each
-({d['train_images']} images, {d['render_res']}² at {d['spp']} spp, `{settings['camera']}` cameras of
+({d['train_images']} images in all, {d['render_res']}² at {d['spp']} spp, `{settings['camera']}` cameras of
 `mideform.render.cameras.sample_cameras`, its lights and random backgrounds), captioned from their parameters:
 {len(d['train_captions'])} training captions. Held out: {len(d['held_out_captions'])} size + modifier
 combinations whose captions are never trained on ({', '.join(d['held_out_captions'])}), rendered
-{settings['held_out_instances']} times each from new shape instances.
+{settings['held_out_instances']} times each from new shape instances.{objects_note}
 {_edges_note(settings)}{_mild_note(settings)}
 **Scores of the shipped float16 weights** (R@k: the right caption among the k best of that set's
 captions, image→text per image; text→image: an image of that caption among the k best images):
@@ -469,6 +604,12 @@ captions, image→text per image; text→image: an image of that caption among t
 | evaluation set | captions | images | image→text R@1 | R@5 | text→image R@1 | R@5 |
 |---|---|---|---|---|---|---|
 {rows}
+
+Reference rows (never trained on; only where `../shared/meshes` exists, `training/reference_meshes.py`):
+"reference category" ranks the plain captions of all families for chair1–2, vase1–3 and donkey
+(an animal); "reference attributes" ranks "a tall chair", "a twisted vase", … for the same meshes with
+each size or modifier applied; "reference generic" ranks "a tall object", … for meshes of categories
+the model never saw (shoes, guitar, fish, bird, hand, alien, bust).
 
 ![training curve](training_curve.png)
 """
@@ -507,6 +648,14 @@ def main():
     p.add_argument("--mild", type=float, default=0.0, metavar="M",
                    help="share of shapes with a size or modifier drawn at a mild strength, below the usual "
                         "range (families.MILD; 0: off)")
+    p.add_argument("--objects", type=int, default=0,
+                   help="object shapes to render besides the primitives (training/objects.py and spot; 0: none)")
+    p.add_argument("--held-out-objects", type=int, default=0,
+                   help="object size + modifier combinations whose captions are held out")
+    p.add_argument("--generic", type=float, default=0.0, metavar="G",
+                   help="weight of each image's generic caption ('a tall object') in the image→text target (0: off)")
+    p.add_argument("--reference-meshes", default=str(Path(__file__).resolve().parents[2] / "shared" / "meshes"),
+                   help="folder of the reference meshes to score on (held out; skipped when absent)")
     p.add_argument("--init", help="weights (.safetensors) to start from instead of a random initialisation; "
                                   "the bundled.json beside them is recorded as the previous stage")
     p.add_argument("--out", default="mideform/weights")
@@ -515,7 +664,7 @@ def main():
                    help="only score the weights already in --out and write bundled.md / training_curve.png")
     args = p.parse_args()
     if args.report_only:
-        report(Path(args.out))
+        report(Path(args.out), reference_meshes=args.reference_meshes)
     else:
         train(args)
 
