@@ -130,3 +130,20 @@ def test_mesh_metrics_of_the_mesh_and_of_the_map_from_its_source():
     assert m["self_intersections"] == PUSHED_THROUGH and m["flipped_faces"] == 0  # the mesh's, not the flat source's
     assert m["distortion"] == distortion(flat, pushed, F)
     assert m["chamfer_to_source"] == chamfer(flat, F, pushed, F)
+
+
+def test_twist_measures_the_turn_from_bottom_to_top_and_ignores_the_rest():
+    from mideform.evaluate.metrics import twist
+
+    V, _ = icosphere(3)
+    V = V * [0.5, 1.0, 0.3]  # not round, so a turn shows
+    x, y, z = V.T
+    for k in (0.5, 2.0):
+        a = k * (y - y.min()) / np.ptp(y)
+        W = np.c_[x * np.cos(a) - z * np.sin(a), y, x * np.sin(a) + z * np.cos(a)]
+        assert abs(twist(V, W) - np.degrees(k)) < 0.05 * np.degrees(k)
+    R = np.array([[np.cos(1.0), 0, np.sin(1.0)], [0, 1, 0], [-np.sin(1.0), 0, np.cos(1.0)]])
+    assert twist(V, V @ R.T * 2.0 + [1.0, 2.0, 3.0]) < 1e-9  # a turn, scale and shift of the whole
+    assert twist(V, V * [1.0, 2.5, 1.0]) < 1e-9  # taller
+    with pytest.raises(ValueError, match="same vertices"):
+        twist(V, V[:-1])

@@ -110,6 +110,40 @@ def aspect_ratio(V) -> float:
     return float(ext[1] / max(ext[0], ext[2]))
 
 
+def twist(V_source, V, bands: int = 8) -> float:
+    """How far a deformation twists a mesh about its up (y) axis, in degrees from bottom to top.
+
+    V_source, V : (n,3) positions of the same vertices before and after, y up, in one frame.
+    The vertices are cut into ``bands`` slabs by their height in the source; in each slab the
+    deformed horizontal offsets from the slab's centroid are compared with the source's and the
+    best-fitting rotation angle taken (the least-squares 2-D rotation, which weights a vertex by its
+    squared distance from the axis). The twist is the slope of those angles over the source's
+    normalised height (0 at the bottom, 1 at the top), as an absolute angle: 0 for any stretch,
+    translation or turn of the whole mesh, and k·180/π for a twist whose angle grows by k radians
+    from bottom to top (``training.families`` twists its shapes by 1.6–2.6 rad, about 90–150°).
+    """
+    V0, V1 = np.asarray(V_source, dtype=np.float64), np.asarray(V, dtype=np.float64)
+    if V0.shape != V1.shape:
+        raise ValueError(f"twist needs the same vertices before and after, not {V0.shape} and {V1.shape}")
+    t = (V0[:, 1] - V0[:, 1].min()) / max(np.ptp(V0[:, 1]), 1e-12)
+    band = np.minimum((t * bands).astype(int), bands - 1)
+    heights, angles = [], []
+    for b in range(bands):
+        sel = band == b
+        if sel.sum() < 3:
+            continue
+        p = V0[sel][:, [0, 2]] - V0[sel][:, [0, 2]].mean(0)
+        q = V1[sel][:, [0, 2]] - V1[sel][:, [0, 2]].mean(0)
+        cross = (p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0]).sum()
+        angles.append(np.arctan2(cross, (p * q).sum()))
+        heights.append(t[sel].mean())
+    if len(angles) < 2:
+        return 0.0
+    angles = np.unwrap(np.array(angles))
+    slope = np.polyfit(np.array(heights), angles, 1)[0]
+    return float(abs(np.degrees(slope)))
+
+
 def chamfer_to_cube(V, F, n: int = 5000, yaw_steps: int = 18) -> float:
     """Chamfer distance between the mesh scaled to unit volume and an axis-aligned unit cube centred
     on its surface centroid, minimised over rotations about y (0..90°): how cube-like a shape is,

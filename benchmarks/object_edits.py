@@ -1,0 +1,93 @@
+"""Attribute edits of real meshes with the bundled encoder, on meshes it never trained on.
+
+    python benchmarks/object_edits.py [--seeds 0 1 2] [--meshes ../shared/meshes] [--only vase1 …] [--out out/object_edits]
+
+``--preset demo`` (200 iterations) from the base prompt "a/an X" to "a tall X", "a flat X",
+"a twisted X", on reference meshes of ``../shared/meshes`` (test data only; their licences are not
+all known, and none of them is trained on):
+- vase1 ("a vase") and chair1 ("a chair"): categories the bundled model knows, meshes it never saw;
+- shoe1 with the generic captions ("an object" → "a tall object"): a category it never saw.
+Measured on the result against its source (same vertices, y up): height/width
+(``metrics.aspect_ratio``) after / before, and the twist about y (``metrics.twist``, degrees from
+bottom to top). Goals: tall ≥ 1.3×, flat ≤ 1/1.3, twisted: a twist of at least 15° on every seed,
+more than the same mesh's "tall" run. Prints Markdown; a finished run in ``--out`` is reused (resume).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mideform.evaluate.metrics import aspect_ratio, twist
+from mideform.geometry import load_mesh
+from mideform.run import deform
+
+EDITS = {  # mesh: (noun of its prompts, attributes)
+    "vase1": ("vase", ("tall", "flat", "twisted")),
+    "chair1": ("chair", ("tall", "flat")),
+    "shoe1": ("object", ("tall",)),
+}
+TWIST_GOAL = 15.0  # degrees
+
+
+def _article(word: str) -> str:
+    return "an" if word[0] in "aeiou" else "a"
+
+
+def run_edit(path: Path, noun: str, attr: str, seed: int, out: Path) -> dict:
+    prompt, base = f"a {attr} {noun}", f"{_article(noun)} {noun}"
+    t0 = time.time()
+    deform(path, prompt, base, out, preset="demo", seed=seed, progress=False, images=False, resume=True)
+    src, res = load_mesh(path), load_mesh(out / "result.obj")
+    return {"prompt": prompt, "seed": seed, "ratio": aspect_ratio(res.V_file) / aspect_ratio(src.V_file),
+            "twist_deg": twist(src.V_file, res.V_file), "time_s": round(time.time() - t0, 1)}
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--meshes", default=str(Path(__file__).resolve().parents[2] / "shared" / "meshes"))
+    p.add_argument("--only", nargs="+", choices=sorted(EDITS), help="these meshes only")
+    p.add_argument("--out", default="out/object_edits")
+    args = p.parse_args()
+    folder = Path(args.meshes)
+    if not folder.is_dir():
+        raise SystemExit(f"{folder}: no reference meshes here (they are test data, not part of the package)")
+    rows = []
+    for name in args.only or EDITS:
+        noun, attrs = EDITS[name]
+        for attr in attrs:
+            for s in args.seeds:
+                r = run_edit(folder / f"{name}.obj", noun, attr, s, Path(args.out) / f"{name}_{attr}_s{s}")
+                r["mesh"] = name
+                rows.append(r)
+                print(json.dumps(r), flush=True)
+    print("\n| mesh | prompt | " + " | ".join(f"seed {s}" for s in args.seeds) + " | goal | met |")
+    print("|---|---|" + "---|" * len(args.seeds) + "---|---|")
+    for name in args.only or EDITS:
+        noun, attrs = EDITS[name]
+        tall = [r["twist_deg"] for r in rows if r["mesh"] == name and r["prompt"] == f"a tall {noun}"]
+        for attr in attrs:
+            rs = [r for r in rows if r["mesh"] == name and r["prompt"] == f"a {attr} {noun}"]
+            if attr == "twisted":
+                vals = [r["twist_deg"] for r in rs]
+                cells = [f"{v:.0f}°" for v in vals]
+                goal = f"≥ {TWIST_GOAL:.0f}° and > tall's ({', '.join(f'{v:.0f}°' for v in tall)})"
+                met = all(v >= TWIST_GOAL for v in vals) and (not tall or min(vals) > max(tall))
+            else:
+                vals = [r["ratio"] for r in rs]
+                cells = [f"×{v:.2f}" for v in vals]
+                goal = "≥ ×1.30" if attr == "tall" else "≤ ×0.77"
+                met = all(v >= 1.3 for v in vals) if attr == "tall" else all(v <= 1 / 1.3 for v in vals)
+            print(f"| {name} | \"{rs[0]['prompt']}\" from \"{_article(noun)} {noun}\" | " + " | ".join(cells)
+                  + f" | {goal} | {'yes' if met else 'no'} |")
+    print("\ntwist (degrees) of every run: " + ", ".join(f"{r['mesh']} {r['prompt']} s{r['seed']}: {r['twist_deg']:.0f}°"
+                                                   for r in rows))
+    print(f"mean time per run: {np.mean([r['time_s'] for r in rows]):.0f} s")
+
+
+if __name__ == "__main__":
+    main()
