@@ -113,9 +113,14 @@ def _parser() -> argparse.ArgumentParser:
                               "image_prompt", "base_image", "prompt_weights", "region", "anchors", "symmetry"),
                      defaults={"encoder": "random:ViT-B-32"})
 
-    s = sub.add_parser("demo", help="the README's main job: deform a procedural sphere into 'a tall sphere', offline")
+    s = sub.add_parser("demo", help="the README's main job: deform a procedural sphere into 'a tall sphere' "
+                                           "(or --mesh PATH into --prompt), offline")
     s.add_argument("--out", default="out/demo")
     s.add_argument("--shape", default="sphere", help="procedural source mesh (sphere: 1,280 faces; cube: 768)")
+    s.add_argument("--mesh", metavar="PATH",
+                   help="deform this mesh file (OBJ/PLY/OFF) instead of a procedural shape, e.g. spot.obj with "
+                        "--prompt 'a tall cow' --base-prompt 'a cow'")
+    s.add_argument("--up", default="+y", help="the --mesh's up axis (+y, +z, …)")
     s.add_argument("--prompt", default="a tall sphere")
     s.add_argument("--base-prompt", default="a sphere")
     s.add_argument("--iters", type=int)
@@ -198,14 +203,17 @@ def _dispatch(args) -> int:
         from .geometry.shapes import make_shape
         from .run import deform
 
-        try:
-            V, F = make_shape(args.shape, 3)
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from None
+        if args.mesh is not None:
+            mesh = args.mesh  # read by deform, as `mideform deform` reads it (bad files: one line)
+        else:
+            try:
+                mesh = make_shape(args.shape, 3)
+            except ValueError as exc:
+                raise ConfigError(str(exc)) from None
         # --preset demo with the bundled encoder; a second call finds the finished run and only
         # rewrites its outputs (resume), so the demo can be run again into the same folder.
-        summary = deform((V, F), args.prompt, args.base_prompt, args.out, preset="demo", resume=True,
-                         progress=not args.quiet, iters=args.iters, seed=args.seed)
+        summary = deform(mesh, args.prompt, args.base_prompt, args.out, preset="demo", resume=True,
+                         progress=not args.quiet, iters=args.iters, seed=args.seed, up=args.up)
         print(json.dumps(summary, indent=2))
         print(f"result: {Path(args.out) / 'result.obj'}; pictures: {Path(args.out) / 'figures'}")
         return 0

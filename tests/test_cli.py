@@ -7,7 +7,7 @@ import pytest
 from PIL import Image
 
 from mideform.cli import main
-from mideform.geometry import write_obj
+from mideform.geometry import load_mesh, write_obj
 from mideform.geometry.shapes import icosphere
 
 BAD = Path(__file__).parent / "data" / "mesh" / "bad"
@@ -117,6 +117,27 @@ def test_demo_deforms_a_sphere_offline_and_runs_again(capsys, tmp_path, monkeypa
     before = (tmp_path / "demo" / "result.obj").read_bytes()
     code, _, _ = run_cli(capsys, "demo", "--out", tmp_path / "demo", "--iters", "2", "--quiet")
     assert code == 0 and (tmp_path / "demo" / "result.obj").read_bytes() == before
+
+
+def test_demo_deforms_a_given_mesh_and_refuses_a_missing_one(capsys, tmp_path, monkeypatch):
+    """``demo --mesh PATH``: the user's file, read like ``deform`` reads it (here a z-up box with --up +z)."""
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    from mideform.geometry.shapes import cube
+
+    V, F = cube(2)
+    V = V * [1.0, 0.5, 2.0]  # tallest along z
+    path = tmp_path / "box.obj"
+    write_obj(path, V, F)
+    code, out, _ = run_cli(capsys, "demo", "--mesh", path, "--up", "+z", "--prompt", "a tall cube",
+                           "--base-prompt", "a cube", "--out", tmp_path / "d", "--iters", "2", "--quiet")
+    assert code == 0
+    summary = json.loads(out[: out.rindex("}") + 1])
+    assert summary["iterations"] == 2
+    result = load_mesh(tmp_path / "d" / "result.obj")
+    assert len(result.F) == len(F) and np.ptp(result.V, axis=0).argmax() == 2  # written back in the file's frame
+    code, _, err = run_cli(capsys, "demo", "--mesh", tmp_path / "nope.obj", "--out", tmp_path / "e", "--quiet")
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "nope.obj" in err
+    assert not (tmp_path / "e").exists()
 
 
 def test_inspect_says_whether_parts_move_together(capsys, tmp_path, sphere_obj):

@@ -1,0 +1,49 @@
+"""The README's object gallery: spot → "a tall cow" and a vase → "a twisted vase", by ``mideform demo --mesh``.
+
+    python scripts/object_gallery.py [--out out/object_gallery] [--seed 0]
+
+Spot is ``training/data/spot.obj`` (CC0). The vase is a procedural one from the held-out end of
+``training/objects.py``'s parameter ranges (written to OUT/vase.obj), so the picture shows a vase
+the bundled model never trained on, and needs no mesh of unknown licence. Copies the pictures into
+``docs/gallery/`` as ``spot_tall_*`` and ``vase_twisted_*``.
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from mideform.cli import main as cli  # noqa: E402
+from mideform.geometry import write_obj  # noqa: E402
+from training.objects import SPOT_PATH, object_mesh  # noqa: E402
+
+PICTURES = ("side_by_side.png", "turntable.gif", "snapshots.png")
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", default="out/object_gallery")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    vase = out / "vase.obj"
+    write_obj(vase, *object_mesh("vase", np.random.default_rng(1), band="held"))
+    jobs = [("spot_tall", SPOT_PATH, "a tall cow", "a cow"), ("vase_twisted", vase, "a twisted vase", "a vase")]
+    for name, mesh, prompt, base in jobs:
+        code = cli(["demo", "--mesh", str(mesh), "--prompt", prompt, "--base-prompt", base, "--seed", str(args.seed),
+                    "--out", str(out / name), "--quiet"])
+        if code:
+            raise SystemExit(code)
+        for pic in PICTURES:
+            shutil.copy(out / name / "figures" / pic, ROOT / "docs" / "gallery" / f"{name}_{pic}")
+
+
+if __name__ == "__main__":
+    main()
