@@ -133,7 +133,9 @@ def unknown_words(prompts) -> str | None:
     unknown = list(dict.fromkeys(w for p in prompts if p for w in _words(p) if w not in known))
     if not unknown:
         return None
-    groups = [", ".join(data[k]) for k in ("families", "sizes", "deforms", "surfaces") if data.get(k)]
+    groups = [", ".join(data[k]) for k in ("families", "objects", "sizes", "deforms", "surfaces") if data.get(k)]
+    if data.get("generic"):
+        groups.append(f"and \"{data['generic']}\" for anything")
     return (f"the bundled encoder never saw {', '.join(repr(w) for w in unknown)} in training, so "
             f"{'it means' if len(unknown) == 1 else 'they mean'} little to it; it knows {'; '.join(groups)}")
 
@@ -147,7 +149,7 @@ def auto_encoder(device: torch.device | str | None = None) -> tuple[ClipEncoder,
         if "not on this machine" not in str(exc) or not os.path.isfile(BUNDLED_WEIGHTS):
             raise  # no CLIP and no bundled model: the CLIP message says how to provide weights
     note = (f"CLIP {DEFAULT_SPEC} weights are not on this machine: using the bundled encoder (trained on simple "
-            f"shapes). For CLIP, pass --encoder {DEFAULT_ARCH}:/path/open_clip_model.safetensors or set "
+            f"shapes and objects). For CLIP, pass --encoder {DEFAULT_ARCH}:/path/open_clip_model.safetensors or set "
             f"{ALLOW_DOWNLOAD_ENV}=1 to download it once")
     return bundled_encoder(device), note
 
