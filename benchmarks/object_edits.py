@@ -27,8 +27,8 @@ from mideform.run import deform
 
 EDITS = {  # mesh: (noun of its prompts, attributes)
     "vase1": ("vase", ("tall", "flat", "twisted")),
-    "chair1": ("chair", ("tall", "flat")),
     "shoe1": ("object", ("tall",)),
+    "chair1": ("chair", ("tall", "flat")),
 }
 TWIST_GOAL = 15.0  # degrees
 

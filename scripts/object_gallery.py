@@ -1,6 +1,6 @@
 """The README's object gallery: spot → "a tall cow" and a vase → "a twisted vase", by ``mideform demo --mesh``.
 
-    python scripts/object_gallery.py [--out out/object_gallery] [--seed 0]
+    python scripts/object_gallery.py [--out out/object_gallery] [--seed 0] [--only spot_tall vase_twisted]
 
 Spot is ``training/data/spot.obj`` (CC0). The vase is a procedural one from the held-out end of
 ``training/objects.py``'s parameter ranges (written to OUT/vase.obj), so the picture shows a vase
@@ -30,6 +30,7 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", default="out/object_gallery")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--only", nargs="+", choices=("spot_tall", "vase_twisted"), help="these pictures only")
     args = p.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -37,6 +38,8 @@ def main():
     write_obj(vase, *object_mesh("vase", np.random.default_rng(1), band="held"))
     jobs = [("spot_tall", SPOT_PATH, "a tall cow", "a cow"), ("vase_twisted", vase, "a twisted vase", "a vase")]
     for name, mesh, prompt, base in jobs:
+        if args.only and name not in args.only:
+            continue
         code = cli(["demo", "--mesh", str(mesh), "--prompt", prompt, "--base-prompt", base, "--seed", str(args.seed),
                     "--out", str(out / name), "--quiet"])
         if code:

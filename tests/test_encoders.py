@@ -388,13 +388,11 @@ def test_the_bundled_model_names_the_words_it_never_saw(capsys, tmp_path):
     from mideform.run import deform
 
     known, data = bundled_vocabulary()
-    assert {"tall", "sphere", "cube", "twisted", "a", "cow", "chair", "object"} <= known and "giraffe" not in known
+    assert {"tall", "sphere", "cube", "twisted", "a"} <= known and "giraffe" not in known
     assert unknown_words(["a tall sphere", "a sphere", None]) is None
-    assert unknown_words(["a twisted vase", "a tall cow", "an object"]) is None
-    line = unknown_words(["a tall giraffe", "a stag"])
-    assert line.startswith("the bundled encoder never saw 'giraffe', 'stag' in training") and "box, sphere" in line
-    assert "chair, table" in line and "cow" in line
-    summary = deform(icosphere(1), "a tall giraffe", "a stag", tmp_path / "o", preset="tiny", encoder="bundled",
+    line = unknown_words(["a tall giraffe", "a cow"])
+    assert line.startswith("the bundled encoder never saw 'giraffe', 'cow' in training") and "box, sphere" in line
+    summary = deform(icosphere(1), "a tall giraffe", "a cow", tmp_path / "o", preset="tiny", encoder="bundled",
                      iters=1, progress=False, images=False)
     err = capsys.readouterr().err.splitlines()
     assert [l for l in err if "never saw" in l] == [f"mideform: {line}"]

@@ -149,7 +149,7 @@ def auto_encoder(device: torch.device | str | None = None) -> tuple[ClipEncoder,
         if "not on this machine" not in str(exc) or not os.path.isfile(BUNDLED_WEIGHTS):
             raise  # no CLIP and no bundled model: the CLIP message says how to provide weights
     note = (f"CLIP {DEFAULT_SPEC} weights are not on this machine: using the bundled encoder (trained on simple "
-            f"shapes and objects). For CLIP, pass --encoder {DEFAULT_ARCH}:/path/open_clip_model.safetensors or set "
+            f"shapes). For CLIP, pass --encoder {DEFAULT_ARCH}:/path/open_clip_model.safetensors or set "
             f"{ALLOW_DOWNLOAD_ENV}=1 to download it once")
     return bundled_encoder(device), note
 
