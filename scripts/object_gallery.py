@@ -30,6 +30,7 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", default="out/object_gallery")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--iters", type=int, help="iterations (default: the demo preset's 200)")
     p.add_argument("--only", nargs="+", choices=("spot_tall", "vase_twisted"), help="these pictures only")
     args = p.parse_args()
     out = Path(args.out)
@@ -41,7 +42,7 @@ def main():
         if args.only and name not in args.only:
             continue
         code = cli(["demo", "--mesh", str(mesh), "--prompt", prompt, "--base-prompt", base, "--seed", str(args.seed),
-                    "--out", str(out / name), "--quiet"])
+                    "--out", str(out / name), "--quiet"] + (["--iters", str(args.iters)] if args.iters else []))
         if code:
             raise SystemExit(code)
         for pic in PICTURES:
