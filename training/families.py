@@ -15,7 +15,7 @@ import numpy as np
 
 from mideform.geometry.shapes import icosphere
 
-__all__ = ["FAMILIES", "SIZES", "DEFORMS", "SURFACES", "torus", "ROUNDNESS", "ROUNDED", "FLAT_FACED", "MILD",
+__all__ = ["FAMILIES", "SIZES", "DEFORMS", "SURFACES", "torus", "surface_height", "ROUNDNESS", "ROUNDED", "FLAT_FACED", "MILD",
            "MILD_SURFACE", "attributed_shape", "caption"]
 
 FAMILIES = ("box", "sphere", "cylinder", "cone", "torus", "pyramid", "capsule")
@@ -98,28 +98,37 @@ MILD = {"tall": (1.35, 2.0), "flat": (1.35, 2.0), "wide": (1.2, 1.5), "long": (2
 MILD_SURFACE = (0.35, 1.0)  # amplitude factor of mild bumps, spikes and ridges
 
 
+def surface_height(kind: str, X: np.ndarray, d: np.ndarray, y: np.ndarray, rng: np.random.Generator,
+                   bump_frequency=(3, 6), spike: float = 0.35) -> np.ndarray:
+    """Heights (n,) of a surface attribute: bumps (a sum of random waves over the points X (n,3)),
+    spikes (around random directions, against the unit directions d (n,3)) or ridges (waves along the
+    heights y (n,)). Shared by the primitives (``_surface``) and the objects
+    (``training.objects.object_surface``), which differ in X, the wave frequencies, the spikes'
+    height and the direction they displace along; the random draws come in one order for both."""
+    if kind == "bumpy":
+        h = np.zeros(len(X))
+        for _ in range(6):
+            k = rng.normal(size=3) * rng.uniform(*bump_frequency)
+            h += np.sin(X @ k + rng.uniform(0, 2 * np.pi))
+        return 0.05 * h / np.sqrt(6) + 0.02
+    if kind == "spiky":
+        dirs = rng.normal(size=(int(rng.integers(14, 26)), 3))
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        return spike * (np.clip(d @ dirs.T, 0, 1) ** 60).max(axis=1)
+    if kind == "ridged":
+        return 0.06 * np.sin(rng.uniform(14, 20) * y + rng.uniform(0, 2 * np.pi))
+    raise ValueError(f"unknown surface {kind!r}")
+
+
 def _surface(kind: str, V: np.ndarray, P: np.ndarray, rng: np.random.Generator, weak: bool = False) -> np.ndarray:
     """Displace V (n,3) along P's radial directions for a surface attribute (``weak``: at a mild amplitude)."""
     d = P / np.linalg.norm(P, axis=1, keepdims=True)
     if weak:
         return V + rng.uniform(*MILD_SURFACE) * (_surface(kind, V, P, rng) - V)
-    if kind == "bumpy":
-        h = np.zeros(len(P))
-        for _ in range(6):
-            k = rng.normal(size=3) * rng.uniform(3, 6)
-            h += np.sin(d @ k + rng.uniform(0, 2 * np.pi))
-        h = 0.05 * h / np.sqrt(6) + 0.02
-        return V + h[:, None] * d
-    if kind == "spiky":
-        dirs = rng.normal(size=(int(rng.integers(14, 26)), 3))
-        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-        h = 0.35 * (np.clip(d @ dirs.T, 0, 1) ** 60).max(axis=1)
-        return V + h[:, None] * d
-    if kind == "ridged":
-        h = 0.06 * np.sin(rng.uniform(14, 20) * V[:, 1] + rng.uniform(0, 2 * np.pi))
-        radial = np.c_[d[:, 0], np.zeros(len(d)), d[:, 2]]
-        return V + h[:, None] * radial
-    raise ValueError(f"unknown surface {kind!r}")
+    h = surface_height(kind, d, d, V[:, 1], rng)
+    if kind == "ridged":  # ridges push sideways only
+        d = np.c_[d[:, 0], np.zeros(len(d)), d[:, 2]]
+    return V + h[:, None] * d
 
 
 def _strength(usual: float, kind: str, rng: np.random.Generator, weak: bool) -> float:

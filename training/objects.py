@@ -21,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
+from mideform.geometry.normalization import normalize
 from mideform.geometry.shapes import icosphere
-from training.families import DEFORMS, SIZES, SURFACES, _deform, _size
+from training.families import DEFORMS, SIZES, SURFACES, _deform, _size, surface_height
 
 __all__ = ["OBJECTS", "SPOT", "SPOT_PATH", "object_mesh", "attributed_object", "object_surface", "attribute_mesh", "BANDS"]
 
@@ -223,7 +224,6 @@ _BUILDERS = {"chair": _chair, "table": _table, "stool": _stool, "vase": _vase, "
 @lru_cache(maxsize=1)
 def _spot():
     from mideform.geometry import load_mesh
-    from mideform.geometry.normalization import normalize
 
     if not SPOT_PATH.is_file():
         raise FileNotFoundError(f"{SPOT_PATH}: spot is missing from training/data")
@@ -252,26 +252,15 @@ def _normals(V, F):
 
 
 def object_surface(kind: str, V: np.ndarray, F: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Bumps, spikes or ridges on any mesh V (n,3) (about [-1,1]³): displaced along the vertex normals,
-    with the heights of ``families._surface`` (which displaces along a sphere's radii instead)."""
+    """Bumps, spikes or ridges on any mesh V (n,3) (about [-1,1]³): the heights of
+    ``families.surface_height`` (waves over the positions, spikes by the direction from the bounding
+    box's centre), displaced along the vertex normals, where the primitives use a sphere's radii."""
     N = _normals(V, F)
     c = V - (V.min(0) + V.max(0)) / 2
     d = c / np.maximum(np.linalg.norm(c, axis=1, keepdims=True), 1e-9)
-    if kind == "bumpy":
-        h = np.zeros(len(V))
-        for _ in range(6):
-            k = rng.normal(size=3) * rng.uniform(4, 8)
-            h += np.sin(V @ k + rng.uniform(0, 2 * np.pi))
-        h = 0.05 * h / np.sqrt(6) + 0.02
-    elif kind == "spiky":
-        dirs = rng.normal(size=(int(rng.integers(14, 26)), 3))
-        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-        h = 0.3 * (np.clip(d @ dirs.T, 0, 1) ** 60).max(axis=1)
-    elif kind == "ridged":
-        h = 0.06 * np.sin(rng.uniform(14, 20) * V[:, 1] + rng.uniform(0, 2 * np.pi))
+    h = surface_height(kind, V, d, V[:, 1], rng, bump_frequency=(4, 8), spike=0.3)
+    if kind == "ridged":  # ridges push sideways only
         N = np.c_[N[:, 0], np.zeros(len(N)), N[:, 2]]
-    else:
-        raise ValueError(f"unknown surface {kind!r}")
     return V + h[:, None] * N
 
 
@@ -281,8 +270,7 @@ def attribute_mesh(V: np.ndarray, F: np.ndarray, size: str | None = None, modifi
     ``SURFACES``), as ``families.attributed_shape`` does for primitives: normalised, surface detail,
     the deformation, the size, a random turn about y, normalised again. Returns V (n,3)."""
     rng = rng if rng is not None else np.random.default_rng(0)
-    lo, hi = V.min(0), V.max(0)
-    V = (V - (lo + hi) / 2) * (2 / (hi - lo).max())
+    V = normalize(V)[0]
     if modifier in SURFACES:
         V = object_surface(modifier, V, F, rng)
     elif modifier in DEFORMS:
@@ -295,9 +283,7 @@ def attribute_mesh(V: np.ndarray, F: np.ndarray, size: str | None = None, modifi
         V = _size(size, V, rng)
     a = rng.uniform(0, 2 * np.pi)
     R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
-    V = V @ R.T
-    lo, hi = V.min(0), V.max(0)
-    return (V - (lo + hi) / 2) * (2 / (hi - lo).max())
+    return normalize(V @ R.T)[0]
 
 
 def attributed_object(family: str, size: str | None = None, modifier: str | None = None,

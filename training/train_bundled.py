@@ -293,7 +293,6 @@ def train(args):
     imgs, labels = data["imgs"], data["labels"]
     captions = _eval_captions(vars(args))
     eval_sets = {name: (data[f"ev_{name}"], data[f"lab_{name}"], captions[name]) for name in captions}
-    ev_held, ev_held_lab, _ = eval_sets["held_out_captions"]
     t_data = time.time() - t0
 
     init = _init_record(args.init) if args.init else None  # read before --out's files are replaced
@@ -472,10 +471,10 @@ def _generic_labels(combos_):
 
 def _eval_captions(settings: dict) -> dict:
     """{split name: its captions}, without rendering."""
-    out = {}
-    for name, split in _splits(settings).items():
+    out, splits = {}, _splits(settings)
+    for name, split in splits.items():
         if split is None:
-            out[name] = _generic_labels(_splits(settings)["seen_object_captions_new_shapes"][0])[1]
+            out[name] = _generic_labels(splits["seen_object_captions_new_shapes"][0])[1]
         else:
             out[name] = [c[3] for c in split[0]]
     return out
@@ -491,11 +490,11 @@ def _eval_sets(settings: dict) -> dict:
     mild = settings.get("mild", 0.0)  # weights trained before attributes could be mild
     rounded = settings.get("rounded", 0.0)  # weights trained before edges could be rounded
     args = (settings["res"], settings["spp"])
-    out = {}
-    for name, split in _splits(settings).items():
+    out, splits = {}, _splits(settings)
+    for name, split in splits.items():
         if split is None:
             imgs, lab, _ = out["seen_object_captions_new_shapes"]
-            gl, caps = _generic_labels(_splits(settings)["seen_object_captions_new_shapes"][0])
+            gl, caps = _generic_labels(splits["seen_object_captions_new_shapes"][0])
             out[name] = (imgs, gl[lab], caps)
             continue
         cs, renders = split
