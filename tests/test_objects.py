@@ -64,3 +64,21 @@ def test_spot_ships_with_the_training_code():
     assert SPOT_PATH.is_file() and SPOT_PATH.parent.name == "data"
     V, F = object_mesh(SPOT, np.random.default_rng(0))
     assert len(F) == 5856 and np.isclose(np.ptp(V, axis=0).max(), 2.0)
+
+
+def test_a_twisted_vase_looks_different_from_the_plain_one():
+    """A twist maps a round section onto itself (invisible in any render); the vase's fluted section
+    makes it show: the twisted surface leaves the plain one by a share of the radius, where the same
+    twist of the round lathe stays within its facets."""
+    from training.families import _deform
+    from training.objects import _lathe, _profile
+
+    def moved(V, F):  # farthest twisted vertex from the plain surface, over the largest radius
+        T = _deform("twisted", V, np.random.default_rng(1))
+        d2 = igl.point_mesh_squared_distance(T, V, F)[0]
+        return np.sqrt(d2.max()) / np.abs(V[:, [0, 2]]).max()
+
+    vase = object_mesh("vase", np.random.default_rng(2))
+    round_lathe = _lathe(_profile(lambda t: 0.3 + 0.2 * np.sin(np.pi * t), 0.0, 2.0))
+    assert moved(*vase) > 0.05
+    assert moved(*vase) > 3 * moved(*round_lathe)

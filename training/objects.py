@@ -78,15 +78,18 @@ def _part(kind: str, centre, half, axis=None, subdivisions: int = 2):
     return V + np.asarray(centre, float), F
 
 
-def _lathe(profile, n_around: int = 32):
+def _lathe(profile, n_around: int = 32, lobes: int = 0, depth: float = 0.0):
     """Surface of revolution about y of a polyline ``profile`` (k,2) of (radius, height) whose first
-    and last radii are 0 (the poles): a closed genus-0 mesh. Returns (V, F)."""
+    and last radii are 0 (the poles): a closed genus-0 mesh. With ``lobes`` k > 0 the section is
+    fluted, r(θ) = r·(1 + depth·cos kθ): a twist of a round section maps it onto itself and shows in
+    no render, so the lathe families need flutes for "twisted" to be seen. Returns (V, F)."""
     prof = np.asarray(profile, float)
     ring = prof[1:-1]
     t = np.linspace(0, 2 * np.pi, n_around, endpoint=False)
+    flute = 1 + depth * np.cos(lobes * t) if lobes else np.ones_like(t)
     V = [[0.0, prof[0, 1], 0.0]]
     for r, h in ring:
-        V += [[r * np.cos(a), h, r * np.sin(a)] for a in t]
+        V += [[r * f * np.cos(a), h, r * f * np.sin(a)] for a, f in zip(t, flute)]
     V.append([0.0, prof[-1, 1], 0.0])
     V = np.array(V)
     k, n = len(ring), n_around
@@ -164,7 +167,7 @@ def _vase(rng, band):
         bump = belly * np.exp(-((t - at) / 0.25) ** 2)
         return np.maximum(base * (1 - t) + neck * t + bump * (1 - 0.5 * t) + (lip - neck) * np.clip((t - 0.85) / 0.15, 0, 1) - 0.1 * t, 0.05)
 
-    return _lathe(_profile(radius, 0.0, h))
+    return _lathe(_profile(radius, 0.0, h), lobes=int(rng.integers(3, 9)), depth=_u(rng, 0.06, 0.2, band))
 
 
 def _cup(rng, band):
@@ -187,7 +190,7 @@ def _bottle(rng, band):
         s = np.clip((t - body) / shoulder, 0, 1)
         return R + (neck - R) * (3 * s ** 2 - 2 * s ** 3)
 
-    return _lathe(_profile(radius, 0.0, h))
+    return _lathe(_profile(radius, 0.0, h), lobes=int(rng.integers(3, 7)), depth=_u(rng, 0.0, 0.15, band))
 
 
 def _lamp(rng, band):
@@ -196,7 +199,8 @@ def _lamp(rng, band):
     foot = _part("cylinder", [0, 0.04, 0], [base, 0.04, base])
     stem = _part("cylinder", [0, 0.08 + pole / 2, 0], [r, pole / 2, r])
     y0 = 0.08 + pole - 0.5 * shade_h
-    shade = _lathe(_profile(lambda t: shade_lo + (shade_hi - shade_lo) * t, y0, y0 + shade_h, rows=8))
+    shade = _lathe(_profile(lambda t: shade_lo + (shade_hi - shade_lo) * t, y0, y0 + shade_h, rows=8),
+                   lobes=int(rng.integers(5, 13)), depth=_u(rng, 0.0, 0.12, band))
     return _join([foot, stem, shade])
 
 
