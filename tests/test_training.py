@@ -100,6 +100,25 @@ def test_training_on_objects_with_generic_captions_scores_every_split(tmp_path):
     assert "CC0" in md and "spot" in md and "--objects 9" in md and "--generic 0.3" in md
 
 
+def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
+    from training.directions import plain_index
+    from training.train_bundled import split_combos
+
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "2", "--shapes", "6", "--pairs", "4", "--pair-batch",
+                           "2", "--held-out", "4", "--held-out-instances", "1", "--eval-every", "0", "--batch", "6",
+                           "--res", "32", "--views", "1", "--reference-meshes", str(tmp_path / "none"),
+                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=1200)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    meta = json.loads((tmp_path / "bundled.json").read_text())
+    assert all("direction_loss" in c for c in meta["curve"])
+    train_c, _ = split_combos(4, 0)
+    ds = meta["direction_scores_shipped"]
+    assert ds["n_pairs"] == ds["n_directions"] == int((plain_index(train_c) >= 0).sum()) > 100
+    assert 0.0 <= ds["change_to_text_change_R@1"] <= ds["change_to_text_change_R@5"] <= 1.0
+    md = (tmp_path / "bundled.md").read_text()
+    assert "**Directions**" in md and "--pairs 4" in md
+
+
 def test_reproduce_replays_the_shipped_chain_in_order(tmp_path):
     """``training/reproduce.py`` turns bundled.json's chain into one command per stage, each starting
     from the weights of the one before; the shipped folder is refused as the output."""

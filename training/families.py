@@ -166,14 +166,17 @@ def _size(kind: str, V: np.ndarray, rng: np.random.Generator, weak: bool = False
 
 def attributed_shape(family: str, size: str | None = None, modifier: str | None = None,
                      rng: np.random.Generator | None = None, subdivisions: int = 4, rounded: float = ROUNDED,
-                     edges: float | None = None, mild: float = 0.0):
+                     edges: float | None = None, mild: float = 0.0, turn: float | None = None):
     """A shape of ``family`` with an optional size (``SIZES``) and modifier (``DEFORMS`` or ``SURFACES``).
 
     Box, cylinder, cone and pyramid get rounded edges with probability ``rounded`` (or, when
     ``edges`` is given, that superellipsoid exponent: inf is sharp, 4 well rounded); then surface
     detail, the deformation, the size and a random rotation about y; normalised to bbox centre 0,
     longest side 2. With probability ``mild`` a shape with a size or modifier gets them at a mild
-    strength (``MILD``, ``MILD_SURFACE``: the band below the usual range). Returns (V (n,3), F (m,3)).
+    strength (``MILD``, ``MILD_SURFACE``: the band below the usual range). ``turn``: the rotation
+    about y in radians instead of a random one (``rng`` then draws nothing for it), so that a plain
+    shape and its attributed twin, drawn from copies of one ``rng``, face the same way.
+    Returns (V (n,3), F (m,3)).
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     weak = mild > 0 and (size is not None or modifier is not None) and rng.random() < mild
@@ -197,7 +200,7 @@ def attributed_shape(family: str, size: str | None = None, modifier: str | None 
         if size not in SIZES:
             raise ValueError(f"unknown size {size!r}; choose from {', '.join(SIZES)}")
         V = _size(size, V, rng, weak)
-    a = rng.uniform(0, 2 * np.pi)
+    a = rng.uniform(0, 2 * np.pi) if turn is None else turn
     R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
     V = V @ R.T
     lo, hi = V.min(0), V.max(0)

@@ -29,6 +29,7 @@ data, settings, training curve, held-out scores), ``bundled.md`` and ``training_
 from __future__ import annotations
 
 import argparse
+import copy
 import itertools
 import json
 import sys
@@ -51,7 +52,8 @@ from mideform.render.renderer import Renderer
 from mideform.geometry.shapes import icosphere
 from training.families import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
                                attributed_shape, caption, torus)
-from training.objects import OBJECTS, SPOT, attributed_object
+from training.directions import direction_loss, direction_retrieval, plain_index, text_directions
+from training.objects import OBJECTS, SPOT, attribute_mesh, attributed_object, object_mesh
 
 OBJECT_FAMILIES = OBJECTS + (SPOT,)  # written here (objects.py) and spot the cow (CC0)
 GENERIC = "object"  # the noun of the generic captions: "a tall object"
@@ -153,9 +155,7 @@ class ShapeRenderer:
         fam, size, mod, _ = combo
         if fam in OBJECT_FAMILIES:
             V, F = attributed_object(fam, size, mod, rng, band=self.band)
-            if fam not in self.objects:
-                self.objects[fam] = Renderer(V, F, res=self.res, spp=self.spp)
-            r = self.objects[fam]
+            r = self._object_renderer(fam, V, F)
         else:
             V, _ = attributed_shape(fam, size, mod, rng, rounded=self.rounded, edges=self.edges(combo, rng),
                                     mild=self.mild)
@@ -166,6 +166,38 @@ class ShapeRenderer:
             for cam in self.cameras(rng, n_views):
                 imgs.append(to_uint8(r.render(Vt, cam, r.random_background(rng), seed=int(rng.integers(2**31 - 2)))))
         return imgs
+
+    def _object_renderer(self, fam, V, F) -> Renderer:
+        if fam not in self.objects:
+            self.objects[fam] = Renderer(V, F, res=self.res, spp=self.spp)
+        return self.objects[fam]
+
+    def pair_meshes(self, combo, rng):
+        """(plain V (n,3), attributed V (n,3), their renderer): one shape drawn once, plain and with
+        ``combo``'s size and modifier, turned the same way about y."""
+        fam, size, mod, _ = combo
+        turn = float(rng.uniform(0, 2 * np.pi))
+        if fam in OBJECT_FAMILIES:
+            V0, F = object_mesh(fam, rng, self.band)
+            Va = attribute_mesh(V0, F, size, mod, rng, turn=turn)
+            Vp = attribute_mesh(V0, F, None, None, rng, turn=turn)
+            return Vp, Va, self._object_renderer(fam, Va, F)
+        twin = copy.deepcopy(rng)  # draws the same base shape (edge roundness) as rng does next
+        Va, _ = attributed_shape(fam, size, mod, rng, rounded=self.rounded, turn=turn)
+        Vp, _ = attributed_shape(fam, None, None, twin, rounded=self.rounded, turn=turn)
+        return Vp, Va, self.torus if fam == "torus" else self.sphere
+
+    def render_pair(self, combo, rng, n_views: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """``pair_meshes`` seen from the same cameras, backgrounds and noise seeds, as a deformation's
+        directional loss compares a render with the source's. Returns (plain views, attributed views)."""
+        Vp, Va, r = self.pair_meshes(combo, rng)
+        plain, attributed = [], []
+        with torch.no_grad():
+            for cam in self.cameras(rng, n_views):
+                bg, seed = r.random_background(rng), int(rng.integers(2**31 - 2))
+                for V, out in ((Vp, plain), (Va, attributed)):
+                    out.append(to_uint8(r.render(torch.tensor(V, dtype=torch.float32), cam, bg, seed=seed)))
+        return plain, attributed
 
 
 def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="framed", rounded=ROUNDED,
@@ -186,6 +218,24 @@ def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="fra
             imgs.append(img)
             labels.append(int(k))
     return np.stack(imgs), np.array(labels)
+
+
+def make_pairs(combo_list, n_pairs, n_views, res, spp, seed, desc, camera="framed", band="train"):
+    """(plain images (N,res,res,3) uint8, attributed images (N,res,res,3), caption index (N,)) for
+    n_pairs shapes (each combo once when n_pairs is not larger) drawn from the combos of
+    ``combo_list`` that have a size or modifier and whose family's plain combo is in the list
+    (``ShapeRenderer.render_pair``; the plain caption is ``directions.plain_index``)."""
+    rng = np.random.default_rng(seed)
+    sr = ShapeRenderer(res, spp, camera, band=band)
+    ok = np.flatnonzero(plain_index(combo_list) >= 0)
+    picks = ok[rng.integers(len(ok), size=n_pairs)] if n_pairs > len(ok) else ok
+    plain, attributed, labels = [], [], []
+    for k in tqdm(picks, desc=desc, unit="pair"):
+        p, a = sr.render_pair(combo_list[k], rng, n_views)
+        plain += p
+        attributed += a
+        labels += [int(k)] * len(p)
+    return np.stack(plain), np.stack(attributed), np.array(labels)
 
 
 def to_batch(imgs: np.ndarray) -> torch.Tensor:
@@ -281,6 +331,44 @@ def _load_or_render(args, train_c) -> dict:
     return data
 
 
+def _load_or_render_pairs(args, train_c) -> dict:
+    """The paired renders (``--pairs``), from ``--cache``'s ``_pairs`` twin if made with the same settings."""
+    key = {k: getattr(args, k) for k in ("pairs", "views", "res", "spp", "held_out", "seed", "camera", "rounded",
+                                         "rounded_captions", "objects", "held_out_objects")}
+    cache = Path(args.cache).with_name(Path(args.cache).stem + "_pairs.npz") if args.cache else None
+    if cache is not None and cache.is_file():
+        with np.load(cache, allow_pickle=False) as z:
+            if json.loads(str(z["key"])) == key:
+                return {k: z[k] for k in z.files if k != "key"}
+    plain, attributed, labels = make_pairs(train_c, args.pairs, args.views, args.res, args.spp, args.seed + 700,
+                                           "render pairs", args.camera)
+    data = dict(plain=plain, attributed=attributed, labels=labels)
+    if cache is not None:
+        np.savez(cache, key=json.dumps(key), **data)
+    return data
+
+
+def direction_eval(settings: dict):
+    """(plain images, attributed images, labels into the training combos, training combos): one pair
+    per training combo that has a plain one, new instances (seed + 301), one view each."""
+    train_c, _ = split_combos(settings["held_out"], settings["seed"], settings.get("rounded_captions", 0.0),
+                              settings.get("held_out_objects", 0), bool(settings.get("objects", 0)))
+    plain, attributed, labels = make_pairs(train_c, 0, 1, settings["res"], settings["spp"], settings["seed"] + 301,
+                                           "render eval (direction pairs)", settings["camera"])
+    return plain, attributed, labels, train_c
+
+
+def direction_scores(enc: ClipEncoder, plain, attributed, labels, combos) -> dict:
+    """``directions.direction_retrieval`` of the pairs' image changes among all the combos' text changes."""
+    with torch.no_grad():
+        emb = lambda imgs: torch.cat([enc.encode_image(to_batch(imgs[i:i + 256]))  # noqa: E731
+                                      for i in range(0, len(imgs), 256)])
+        change = emb(attributed) - emb(plain)
+        ids, dirs = text_directions(enc.encode_text([c[3] for c in combos]), plain_index(combos))
+    pos = {int(k): i for i, k in enumerate(ids)}
+    return direction_retrieval(change, dirs, torch.tensor([pos[int(k)] for k in labels]))
+
+
 def train(args):
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
@@ -291,6 +379,10 @@ def train(args):
     held_caps = [c[3] for c in held_c]
     data = _load_or_render(args, train_c)
     imgs, labels = data["imgs"], data["labels"]
+    pairs = _load_or_render_pairs(args, train_c) if args.pairs else None
+    plain_of = plain_index(train_c)
+    dir_pos = torch.full((len(train_c),), -1, dtype=torch.long)  # combo → its row among the text changes
+    dir_pos[torch.as_tensor(np.flatnonzero(plain_of >= 0))] = torch.arange(int((plain_of >= 0).sum()))
     captions = _eval_captions(vars(args))
     eval_sets = {name: (data[f"ev_{name}"], data[f"lab_{name}"], captions[name]) for name in captions}
     t_data = time.time() - t0
@@ -306,7 +398,8 @@ def train(args):
     attr = _attribute_labels(train_c + [c for c in generic_c if c[3] not in {t[3] for t in train_c}])
     # (captions, 3) indices into the three vocabularies
     heads = torch.nn.ModuleList(torch.nn.Linear(MODEL_CONFIG["embed_dim"], n) for n in ATTRIBUTE_SIZES)
-    params = list(model.parameters()) + list(heads.parameters())
+    dir_scale = torch.nn.Parameter(torch.tensor(float(np.log(10.0))))  # the direction loss's temperature (not shipped)
+    params = list(model.parameters()) + list(heads.parameters()) + ([dir_scale] if pairs else [])
     opt = torch.optim.AdamW(params, lr=args.lr, weight_decay=0.05)
     warm = max(1, min(args.warmup, args.steps // 2))
     sched = torch.optim.lr_scheduler.LambdaLR(
@@ -319,8 +412,13 @@ def train(args):
         idx = rng.integers(len(imgs), size=args.batch)
         x = augment(to_batch(imgs[idx]), rng)
         y = torch.as_tensor(labels[idx])
-        img = F.normalize(model.encode_image(enc.preprocess(x)), dim=-1)
-        txt = F.normalize(model.encode_text(tokens), dim=-1)
+        if pairs is not None:  # one forward pass, so that the stem's batch statistics see all of it
+            pi = rng.integers(len(pairs["labels"]), size=args.pair_batch)
+            x = torch.cat([x, to_batch(pairs["plain"][pi]), to_batch(pairs["attributed"][pi])])
+        img_raw = model.encode_image(enc.preprocess(x))
+        img = F.normalize(img_raw[:len(y)], dim=-1)
+        txt_raw = model.encode_text(tokens)
+        txt = F.normalize(txt_raw, dim=-1)
         logits = model.logit_scale.exp().clamp(max=100) * img @ txt.T  # (batch, captions)
         if generic_of is None:
             loss_i2t = F.cross_entropy(logits, y)
@@ -338,6 +436,11 @@ def train(args):
         loss_attr = sum(F.cross_entropy(h(img), attr[y, k]) + F.cross_entropy(h(txt), attr[:len(txt), k])
                         for k, h in enumerate(heads)) / len(heads)
         loss = 0.5 * (loss_i2t + loss_t2i) + args.attr_weight * loss_attr
+        if pairs is not None:  # the image change of each pair retrieves its text change (directions.py)
+            change = img_raw[len(y) + args.pair_batch:] - img_raw[len(y):len(y) + args.pair_batch]
+            _, dirs = text_directions(txt_raw[:len(train_c)], plain_of)
+            loss_dir = direction_loss(change, dirs, dir_pos[torch.as_tensor(pairs["labels"][pi])], dir_scale.exp())
+            loss = loss + args.direction_weight * loss_dir
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, 5.0)
@@ -347,6 +450,8 @@ def train(args):
         if step % 10 == 0 or step == args.steps - 1:
             curve.append({"step": step, "loss": round(float(loss.detach()), 4), "train_acc": round(acc, 3),
                           "lr": sched.get_last_lr()[0], "time_s": round(time.time() - t1, 1)})
+            if pairs is not None:
+                curve[-1]["direction_loss"] = round(float(loss_dir.detach()), 4)
             bar.set_postfix(loss=f"{float(loss.detach()):.3f}", acc=f"{acc:.2f}")
         if args.eval_every and (step + 1) % args.eval_every == 0:
             model.eval()
@@ -528,6 +633,8 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
         eval_sets = {**eval_sets, **reference_sets(reference_meshes, settings["res"], settings["spp"], settings["seed"])}
     shipped = {name: retrieval(enc, *sets) for name, sets in eval_sets.items()}
     meta["scores_shipped"] = shipped
+    if settings.get("pairs"):
+        meta["direction_scores_shipped"] = direction_scores(enc, *direction_eval(settings))
     (out / "bundled.json").write_text(json.dumps(meta, indent=1) + "\n")
 
     curve = meta["curve"]
@@ -551,6 +658,17 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
     rows = "\n".join(f"| {name.replace('_', ' ')} | {sc['n_captions']} | {sc['n_images']} | "
                      f"{sc['image_to_text_R@1']:.3f} | {sc['image_to_text_R@5']:.3f} | "
                      f"{sc['text_to_image_R@1']:.3f} | {sc['text_to_image_R@5']:.3f} |" for name, sc in shipped.items())
+    directions_note = ""
+    if "direction_scores_shipped" in meta:
+        ds = meta["direction_scores_shipped"]
+        directions_note = (
+            f"\n**Directions** (the directional loss's: `training/directions.py`). {settings['pairs']} shapes were also "
+            f"rendered plain and with an attribute from the same {settings['views']} views, and each step "
+            f"{settings['pair_batch']} such pairs' image change E(attributed) − E(plain) was asked to retrieve its "
+            f"caption's text change (weight {settings['direction_weight']:g}). On {ds['n_pairs']} new pairs, one per "
+            f"training caption with a size or modifier, among {ds['n_directions']} text changes: R@1 "
+            f"{ds['change_to_text_change_R@1']:.3f}, R@5 {ds['change_to_text_change_R@5']:.3f}, mean cosine to "
+            f"the own change {ds['mean_cosine_to_own_change']:.3f}.\n")
     objects_note = ""
     if d.get("objects"):
         objects_note = (f"\n{d['object_shapes']} more shapes (with the same views) are objects: {', '.join(d['objects'][:-1])} "
@@ -603,7 +721,7 @@ captions, image→text per image; text→image: an image of that caption among t
 | evaluation set | captions | images | image→text R@1 | R@5 | text→image R@1 | R@5 |
 |---|---|---|---|---|---|---|
 {rows}
-
+{directions_note}
 Reference rows (never trained on; only where `../shared/meshes` exists, `training/reference_meshes.py`):
 "reference category" ranks the plain captions of all families for chair1–2, vase1–3 and donkey
 (an animal); "reference attributes" ranks "a tall chair", "a twisted vase", … for the same meshes with
@@ -653,6 +771,11 @@ def main():
                    help="object size + modifier combinations whose captions are held out")
     p.add_argument("--generic", type=float, default=0.0, metavar="G",
                    help="weight of each image's generic caption ('a tall object') in the image→text target (0: off)")
+    p.add_argument("--pairs", type=int, default=0,
+                   help="shapes rendered plain and with an attribute from the same cameras, for the direction "
+                        "loss (training/directions.py; 0: off)")
+    p.add_argument("--pair-batch", type=int, default=16, help="pairs per step")
+    p.add_argument("--direction-weight", type=float, default=1.0, help="weight of the direction loss")
     p.add_argument("--reference-meshes", default=str(Path(__file__).resolve().parents[2] / "shared" / "meshes"),
                    help="folder of the reference meshes to score on (held out; skipped when absent)")
     p.add_argument("--init", help="weights (.safetensors) to start from instead of a random initialisation; "

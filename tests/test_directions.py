@@ -1,0 +1,62 @@
+"""The direction loss's parts (``training/directions.py``) and the paired renders it trains on."""
+import numpy as np
+import pytest
+import torch
+
+from training.directions import direction_loss, direction_retrieval, plain_index, text_directions
+from training.families import caption
+
+
+def _combo(fam, size=None, mod=None):
+    return (fam, size, mod, caption(fam, size, mod))
+
+
+def test_plain_index_points_each_attributed_caption_at_its_family_plain_one():
+    combos = [_combo("box"), _combo("box", "tall"), _combo("sphere", None, "twisted"), _combo("sphere"),
+              _combo("cone", "flat")]
+    assert plain_index(combos).tolist() == [-1, 0, 3, -1, -1]  # the cone has no plain caption here
+
+
+def test_text_directions_are_unit_caption_changes():
+    emb = torch.tensor([[1.0, 0.0], [1.0, 3.0], [5.0, 3.0]])
+    ids, d = text_directions(emb, np.array([-1, 0, 0]))
+    assert ids.tolist() == [1, 2]
+    assert torch.allclose(d, torch.tensor([[0.0, 1.0], [0.8, 0.6]]))
+
+
+def test_retrieval_ranks_an_image_change_by_its_direction_not_its_length():
+    dirs = torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.6, 0.8]])
+    change = torch.tensor([[10.0, 1.0], [0.1, 0.2], [0.0, -5.0]])  # nearest: 0, 2, none (opposite of 1)
+    r = direction_retrieval(change, dirs, torch.tensor([0, 2, 1]))
+    assert r["change_to_text_change_R@1"] == pytest.approx(2 / 3) and r["change_to_text_change_R@5"] == 1.0
+    # the loss falls as the changes turn towards their own directions
+    far = direction_loss(change, dirs, torch.tensor([0, 2, 1]), torch.tensor(10.0))
+    near = direction_loss(torch.tensor([[1.0, 0.0], [0.6, 0.8], [0.0, 1.0]]), dirs, torch.tensor([0, 2, 1]),
+                          torch.tensor(10.0))
+    assert near < far
+
+
+@pytest.mark.parametrize("family", ["box", "torus", "chair", "cow"])
+def test_a_pair_is_one_shape_plain_and_stretched_the_same_way_round(family):
+    """The tall twin of a pair is its plain shape stretched along y: the same base draw and turn, so
+    that the pair's image change is the attribute's alone."""
+    from training.train_bundled import ShapeRenderer
+
+    sr = ShapeRenderer(32, 1)
+    for seed in range(3):
+        Vp, Va, _ = sr.pair_meshes(_combo(family, "tall"), np.random.default_rng(seed))
+        assert Vp.shape == Va.shape
+        assert np.ptp(Va[:, 1]) / np.ptp(Va[:, [0, 2]], axis=0).max() > 1.5 * np.ptp(Vp[:, 1]) / np.ptp(Vp[:, [0, 2]], axis=0).max()
+        k = np.linalg.lstsq(Vp[:, [0, 2]].reshape(-1, 1), Va[:, [0, 2]].reshape(-1), rcond=None)[0][0]
+        assert np.abs(k * Vp[:, [0, 2]] - Va[:, [0, 2]]).max() < 1e-6  # the sections agree up to one scale
+
+
+def test_a_pair_is_seen_from_the_same_view():
+    from training.train_bundled import ShapeRenderer
+
+    plain, tall = ShapeRenderer(48, 2).render_pair(_combo("sphere", "tall"), np.random.default_rng(0), 2)
+    for p, t in zip(plain, tall):
+        p, t = p.astype(int), t.astype(int)
+        assert (p[:3, :3] == t[:3, :3]).all()  # the same background behind both
+        assert (np.abs(p - t).sum(-1) > 30).mean() > 0.05  # and a different shape in front
+    assert not (plain[0][:3, :3] == plain[1][:3, :3]).all()  # the two views are two draws
