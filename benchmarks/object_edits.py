@@ -1,11 +1,13 @@
 """Attribute edits of real meshes with the bundled encoder, on meshes it never trained on.
 
-    python benchmarks/object_edits.py [--seeds 0 1 2] [--meshes ../shared/meshes] [--only vase1 …] [--out out/object_edits]
+    python benchmarks/object_edits.py [--seeds 0 1 2] [--meshes ../shared/meshes] [--only vase1 chair1:twisted …] [--out out/object_edits]
 
 ``--preset demo`` (200 iterations) from the base prompt "a/an X" to "a tall X", "a flat X",
 "a twisted X", on reference meshes of ``../shared/meshes`` (test data only; their licences are not
 all known, and none of them is trained on):
 - vase1 ("a vase") and chair1 ("a chair"): categories the bundled model knows, meshes it never saw;
+  "twisted" on chair1 only: vase1 is nearly a surface of revolution, which a twist maps onto itself,
+  so no render sees it (a 20° turn moves its surface by 1 % of its radius, chair1's by 8 %);
 - shoe1 with the generic captions ("an object" → "a tall object"): a category it never saw.
 Measured on the result against its source (same vertices, y up): height/width
 (``metrics.aspect_ratio``) after / before, and the twist about y (``metrics.twist``, degrees from
@@ -25,11 +27,10 @@ from mideform.evaluate.metrics import aspect_ratio, twist
 from mideform.geometry import load_mesh
 from mideform.run import deform
 
-EDITS = {  # mesh: (noun of its prompts, attributes)
-    "vase1": ("vase", ("tall", "flat", "twisted")),
-    "shoe1": ("object", ("tall",)),
-    "chair1": ("chair", ("tall", "flat")),
-}
+EDITS = (  # (mesh, noun of its prompts, attribute), in the order they run
+    ("vase1", "vase", "tall"), ("vase1", "vase", "flat"), ("chair1", "chair", "twisted"), ("shoe1", "object", "tall"),
+    ("chair1", "chair", "tall"), ("chair1", "chair", "flat"),
+)
 TWIST_GOAL = 15.0  # degrees
 
 
@@ -50,40 +51,39 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--meshes", default=str(Path(__file__).resolve().parents[2] / "shared" / "meshes"))
-    p.add_argument("--only", nargs="+", choices=sorted(EDITS), help="these meshes only")
+    p.add_argument("--only", nargs="+", metavar="MESH[:ATTR]", help="these meshes (vase1) or rows (chair1:twisted) only")
     p.add_argument("--out", default="out/object_edits")
     args = p.parse_args()
     folder = Path(args.meshes)
     if not folder.is_dir():
         raise SystemExit(f"{folder}: no reference meshes here (they are test data, not part of the package)")
+    edits = [e for e in EDITS if not args.only or e[0] in args.only or f"{e[0]}:{e[2]}" in args.only]
+    if not edits:
+        raise SystemExit(f"--only {' '.join(args.only)}: no such rows; rows are {', '.join(f'{m}:{a}' for m, _, a in EDITS)}")
     rows = []
-    for name in args.only or EDITS:
-        noun, attrs = EDITS[name]
-        for attr in attrs:
-            for s in args.seeds:
-                r = run_edit(folder / f"{name}.obj", noun, attr, s, Path(args.out) / f"{name}_{attr}_s{s}")
-                r["mesh"] = name
-                rows.append(r)
-                print(json.dumps(r), flush=True)
+    for name, noun, attr in edits:
+        for s in args.seeds:
+            r = run_edit(folder / f"{name}.obj", noun, attr, s, Path(args.out) / f"{name}_{attr}_s{s}")
+            r["mesh"] = name
+            rows.append(r)
+            print(json.dumps(r), flush=True)
     print("\n| mesh | prompt | " + " | ".join(f"seed {s}" for s in args.seeds) + " | goal | met |")
     print("|---|---|" + "---|" * len(args.seeds) + "---|---|")
-    for name in args.only or EDITS:
-        noun, attrs = EDITS[name]
-        tall = [r["twist_deg"] for r in rows if r["mesh"] == name and r["prompt"] == f"a tall {noun}"]
-        for attr in attrs:
-            rs = [r for r in rows if r["mesh"] == name and r["prompt"] == f"a {attr} {noun}"]
-            if attr == "twisted":
-                vals = [r["twist_deg"] for r in rs]
-                cells = [f"{v:.0f}°" for v in vals]
-                goal = f"≥ {TWIST_GOAL:.0f}° and > tall's ({', '.join(f'{v:.0f}°' for v in tall)})"
-                met = all(v >= TWIST_GOAL for v in vals) and (not tall or min(vals) > max(tall))
-            else:
-                vals = [r["ratio"] for r in rs]
-                cells = [f"×{v:.2f}" for v in vals]
-                goal = "≥ ×1.30" if attr == "tall" else "≤ ×0.77"
-                met = all(v >= 1.3 for v in vals) if attr == "tall" else all(v <= 1 / 1.3 for v in vals)
-            print(f"| {name} | \"{rs[0]['prompt']}\" from \"{_article(noun)} {noun}\" | " + " | ".join(cells)
-                  + f" | {goal} | {'yes' if met else 'no'} |")
+    for name, noun, attr in edits:
+        rs = [r for r in rows if r["mesh"] == name and r["prompt"] == f"a {attr} {noun}"]
+        if attr == "twisted":
+            tall = [r["twist_deg"] for r in rows if r["mesh"] == name and r["prompt"] == f"a tall {noun}"]
+            vals = [r["twist_deg"] for r in rs]
+            cells = [f"{v:.0f}°" for v in vals]
+            goal = f"≥ {TWIST_GOAL:.0f}°" + (f" and > tall's ({', '.join(f'{v:.0f}°' for v in tall)})" if tall else "")
+            met = all(v >= TWIST_GOAL for v in vals) and (not tall or min(vals) > max(tall))
+        else:
+            vals = [r["ratio"] for r in rs]
+            cells = [f"×{v:.2f}" for v in vals]
+            goal = "≥ ×1.30" if attr == "tall" else "≤ ×0.77"
+            met = all(v >= 1.3 for v in vals) if attr == "tall" else all(v <= 1 / 1.3 for v in vals)
+        print(f"| {name} | \"{rs[0]['prompt']}\" from \"{_article(noun)} {noun}\" | " + " | ".join(cells)
+              + f" | {goal} | {'yes' if met else 'no'} |")
     print("\ntwist (degrees) of every run: " + ", ".join(f"{r['mesh']} {r['prompt']} s{r['seed']}: {r['twist_deg']:.0f}°"
                                                    for r in rows))
     print(f"mean time per run: {np.mean([r['time_s'] for r in rows]):.0f} s")

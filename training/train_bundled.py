@@ -29,7 +29,6 @@ data, settings, training curve, held-out scores), ``bundled.md`` and ``training_
 from __future__ import annotations
 
 import argparse
-import copy
 import itertools
 import json
 import sys
@@ -51,7 +50,7 @@ from mideform.render.colour import to_uint8
 from mideform.render.renderer import Renderer
 from mideform.geometry.shapes import icosphere
 from training.families import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
-                               attributed_shape, caption, torus)
+                               _roundness, attributed_shape, caption, torus)
 from training.directions import direction_loss, direction_retrieval, plain_index, text_directions
 from training.objects import OBJECTS, SPOT, attribute_mesh, attributed_object, object_mesh
 
@@ -182,9 +181,9 @@ class ShapeRenderer:
             Va = attribute_mesh(V0, F, size, mod, rng, turn=turn)
             Vp = attribute_mesh(V0, F, None, None, rng, turn=turn)
             return Vp, Va, self._object_renderer(fam, Va, F)
-        twin = copy.deepcopy(rng)  # draws the same base shape (edge roundness) as rng does next
-        Va, _ = attributed_shape(fam, size, mod, rng, rounded=self.rounded, turn=turn)
-        Vp, _ = attributed_shape(fam, None, None, twin, rounded=self.rounded, turn=turn)
+        edges = _roundness(rng, self.rounded) if fam in FLAT_FACED else None  # one base shape for both
+        Va, _ = attributed_shape(fam, size, mod, rng, edges=edges, mild=self.mild, turn=turn)
+        Vp, _ = attributed_shape(fam, None, None, rng, edges=edges, turn=turn)
         return Vp, Va, self.torus if fam == "torus" else self.sphere
 
     def render_pair(self, combo, rng, n_views: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -220,13 +219,15 @@ def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="fra
     return np.stack(imgs), np.array(labels)
 
 
-def make_pairs(combo_list, n_pairs, n_views, res, spp, seed, desc, camera="framed", band="train"):
+def make_pairs(combo_list, n_pairs, n_views, res, spp, seed, desc, camera="framed", band="train", mild=0.0):
     """(plain images (N,res,res,3) uint8, attributed images (N,res,res,3), caption index (N,)) for
     n_pairs shapes (each combo once when n_pairs is not larger) drawn from the combos of
     ``combo_list`` that have a size or modifier and whose family's plain combo is in the list
-    (``ShapeRenderer.render_pair``; the plain caption is ``directions.plain_index``)."""
+    (``ShapeRenderer.render_pair``; the plain caption is ``directions.plain_index``). ``mild``: the
+    share of primitives whose attribute is at a mild strength (``families.MILD``): a deformation's
+    first steps are small changes, and their direction is what the directional loss follows."""
     rng = np.random.default_rng(seed)
-    sr = ShapeRenderer(res, spp, camera, band=band)
+    sr = ShapeRenderer(res, spp, camera, band=band, mild=mild)
     ok = np.flatnonzero(plain_index(combo_list) >= 0)
     picks = ok[rng.integers(len(ok), size=n_pairs)] if n_pairs > len(ok) else ok
     plain, attributed, labels = [], [], []
@@ -333,7 +334,7 @@ def _load_or_render(args, train_c) -> dict:
 
 def _load_or_render_pairs(args, train_c) -> dict:
     """The paired renders (``--pairs``), from ``--cache``'s ``_pairs`` twin if made with the same settings."""
-    key = {k: getattr(args, k) for k in ("pairs", "views", "res", "spp", "held_out", "seed", "camera", "rounded",
+    key = {k: getattr(args, k) for k in ("pairs", "pair_mild", "views", "res", "spp", "held_out", "seed", "camera", "rounded",
                                          "rounded_captions", "objects", "held_out_objects")}
     cache = Path(args.cache).with_name(Path(args.cache).stem + "_pairs.npz") if args.cache else None
     if cache is not None and cache.is_file():
@@ -341,7 +342,7 @@ def _load_or_render_pairs(args, train_c) -> dict:
             if json.loads(str(z["key"])) == key:
                 return {k: z[k] for k in z.files if k != "key"}
     plain, attributed, labels = make_pairs(train_c, args.pairs, args.views, args.res, args.spp, args.seed + 700,
-                                           "render pairs", args.camera)
+                                           "render pairs", args.camera, mild=args.pair_mild)
     data = dict(plain=plain, attributed=attributed, labels=labels)
     if cache is not None:
         np.savez(cache, key=json.dumps(key), **data)
@@ -541,7 +542,8 @@ def _command(settings: dict) -> str:
     flags = []
     for k, v in settings.items():
         if k in ("cache", "threads", "out", "report_only", "reference_meshes") or v is None or v is False \
-                or (k in ("objects", "held_out_objects", "generic") and not v):
+                or (k in ("objects", "held_out_objects", "generic", "pairs", "pair_mild") and not v) \
+                or (k in ("pair_batch", "direction_weight") and not settings.get("pairs")):
             continue
         flags.append(f"--{k.replace('_', '-')}" + ("" if v is True else f" {v!r}" if isinstance(v, float) else f" {v}"))
     return "python training/train_bundled.py " + " ".join(flags)
@@ -665,7 +667,9 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
             f"\n**Directions** (the directional loss's: `training/directions.py`). {settings['pairs']} shapes were also "
             f"rendered plain and with an attribute from the same {settings['views']} views, and each step "
             f"{settings['pair_batch']} such pairs' image change E(attributed) − E(plain) was asked to retrieve its "
-            f"caption's text change (weight {settings['direction_weight']:g}). On {ds['n_pairs']} new pairs, one per "
+            f"caption's text change (weight {settings['direction_weight']:g}"
+            + (f"; {settings['pair_mild']:.0%} of the primitives' pairs at a mild strength" if settings.get("pair_mild") else "")
+            + f"). On {ds['n_pairs']} new pairs, one per "
             f"training caption with a size or modifier, among {ds['n_directions']} text changes: R@1 "
             f"{ds['change_to_text_change_R@1']:.3f}, R@5 {ds['change_to_text_change_R@5']:.3f}, mean cosine to "
             f"the own change {ds['mean_cosine_to_own_change']:.3f}.\n")
@@ -774,6 +778,8 @@ def main():
     p.add_argument("--pairs", type=int, default=0,
                    help="shapes rendered plain and with an attribute from the same cameras, for the direction "
                         "loss (training/directions.py; 0: off)")
+    p.add_argument("--pair-mild", type=float, default=0.0, metavar="M",
+                   help="share of the primitives' pairs with the attribute at a mild strength (families.MILD)")
     p.add_argument("--pair-batch", type=int, default=16, help="pairs per step")
     p.add_argument("--direction-weight", type=float, default=1.0, help="weight of the direction loss")
     p.add_argument("--reference-meshes", default=str(Path(__file__).resolve().parents[2] / "shared" / "meshes"),
