@@ -60,3 +60,26 @@ def test_a_pair_is_seen_from_the_same_view():
         assert (p[:3, :3] == t[:3, :3]).all()  # the same background behind both
         assert (np.abs(p - t).sum(-1) > 30).mean() > 0.05  # and a different shape in front
     assert not (plain[0][:3, :3] == plain[1][:3, :3]).all()  # the two views are two draws
+
+
+def test_the_loss_asks_a_text_change_to_prefer_its_own_image_change():
+    """A flattened shape's change that scores as high on "tall"'s direction as the stretched one's is
+    penalised: the text→image half sees it as a rival in the batch."""
+    dirs = torch.tensor([[1.0, 0.0], [0.0, 1.0]])  # "tall", "flat"
+    targets = torch.tensor([0, 1])
+    own_only = torch.tensor([[1.0, 0.0], [0.9, 0.44]])  # the flat change leans on "tall" nearly as the tall one does
+    apart = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    scale = torch.tensor(10.0)
+    assert direction_loss(apart, dirs, targets, scale, both=True) < direction_loss(own_only, dirs, targets, scale, both=True)
+    # the text→image half (both = its mean with image→text) penalises the rival of its own
+    t2i = lambda x: 2 * direction_loss(x, dirs, targets, scale, True) - direction_loss(x, dirs, targets, scale)  # noqa: E731
+    assert t2i(own_only) > t2i(apart) + 0.1
+
+
+def test_pair_batches_hold_two_pairs_of_one_family():
+    from training.directions import pair_batch
+
+    fam = np.array(["box"] * 50 + ["sphere"] * 30 + ["chair"] * 20)
+    b = pair_batch(fam, 16, np.random.default_rng(0))
+    assert len(b) == 16 and b.max() < 100
+    assert (fam[b[:8]] == fam[b[8:]]).all()

@@ -390,9 +390,9 @@ def test_the_bundled_model_names_the_words_it_never_saw(capsys, tmp_path):
     known, data = bundled_vocabulary()
     assert {"tall", "sphere", "cube", "twisted", "a"} <= known and "giraffe" not in known
     assert unknown_words(["a tall sphere", "a sphere", None]) is None
-    line = unknown_words(["a tall giraffe", "a cow"])
-    assert line.startswith("the bundled encoder never saw 'giraffe', 'cow' in training") and "box, sphere" in line
-    summary = deform(icosphere(1), "a tall giraffe", "a cow", tmp_path / "o", preset="tiny", encoder="bundled",
+    line = unknown_words(["a tall giraffe", "a zebra"])
+    assert line.startswith("the bundled encoder never saw 'giraffe', 'zebra' in training") and "box, sphere" in line
+    summary = deform(icosphere(1), "a tall giraffe", "a zebra", tmp_path / "o", preset="tiny", encoder="bundled",
                      iters=1, progress=False, images=False)
     err = capsys.readouterr().err.splitlines()
     assert [l for l in err if "never saw" in l] == [f"mideform: {line}"]

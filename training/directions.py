@@ -18,7 +18,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["plain_index", "text_directions", "direction_logits", "direction_loss", "direction_retrieval"]
+__all__ = ["plain_index", "text_directions", "direction_logits", "direction_loss", "pair_batch", "direction_retrieval"]
 
 
 def plain_index(combos) -> np.ndarray:
@@ -46,10 +46,35 @@ def direction_logits(image_change: torch.Tensor, directions: torch.Tensor) -> to
 
 
 def direction_loss(image_change: torch.Tensor, directions: torch.Tensor, targets: torch.Tensor,
-                   scale: torch.Tensor) -> torch.Tensor:
-    """Cross-entropy of each image change (P,d) retrieving its own text change ``targets`` (P,)
-    (positions in ``directions`` (k,d)) at logit scale ``scale`` (a scalar)."""
-    return F.cross_entropy(scale * direction_logits(image_change, directions), targets)
+                   scale: torch.Tensor, both: bool = False) -> torch.Tensor:
+    """At logit scale ``scale`` (a scalar): each image change (P,d) retrieves its own text change
+    ``targets`` (P,) among all of ``directions`` (k,d); with ``both``, the mean of that and each
+    pair's text change retrieving its own image change among the batch's (those of the same
+    caption are right answers too).
+
+    The second half is what a deformation needs: ΔCLIP follows one text change and must score the
+    image change of its attribute above every other change of the shape. Image→text alone (the
+    shipped model's training) still lets a flattened sphere's change score about as high on
+    "a tall sphere"'s direction as a stretched one's (both move away from the plain sphere);
+    batches with pairs of one family (``pair_batch``) make those the negatives."""
+    logits = scale * direction_logits(image_change, directions)  # (P, k)
+    i2t = F.cross_entropy(logits, targets)
+    if not both:
+        return i2t
+    cols = logits[:, targets].T  # (P text changes, P image changes)
+    same = (targets[:, None] == targets[None, :]).float()
+    t2i = -(same / same.sum(1, keepdim=True) * F.log_softmax(cols, dim=1)).sum(1).mean()
+    return 0.5 * (i2t + t2i)
+
+
+def pair_batch(families: np.ndarray, size: int, rng: np.random.Generator) -> np.ndarray:
+    """(size,) indices of pairs: half drawn at random, and for each a second pair of the same family
+    (``families`` (N,): each pair's family), so that every batch holds changes of one shape that its
+    text changes must tell apart."""
+    half = rng.integers(len(families), size=size - size // 2)
+    members = {f: np.flatnonzero(families == f) for f in np.unique(families[half])}
+    mates = np.array([rng.choice(members[f]) for f in families[half[:size // 2]]], dtype=np.int64)
+    return np.concatenate([half, mates])
 
 
 def direction_retrieval(image_change: torch.Tensor, directions: torch.Tensor, targets: torch.Tensor) -> dict:

@@ -51,7 +51,7 @@ from mideform.render.renderer import Renderer
 from mideform.geometry.shapes import icosphere
 from training.families import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
                                _roundness, attributed_shape, caption, torus)
-from training.directions import direction_loss, direction_retrieval, plain_index, text_directions
+from training.directions import direction_loss, direction_retrieval, pair_batch, plain_index, text_directions
 from training.objects import OBJECTS, SPOT, attribute_mesh, attributed_object, object_mesh
 
 OBJECT_FAMILIES = OBJECTS + (SPOT,)  # written here (objects.py) and spot the cow (CC0)
@@ -381,6 +381,8 @@ def train(args):
     data = _load_or_render(args, train_c)
     imgs, labels = data["imgs"], data["labels"]
     pairs = _load_or_render_pairs(args, train_c) if args.pairs else None
+    if pairs is not None:
+        pair_family = np.array([train_c[k][0] for k in pairs["labels"]])
     plain_of = plain_index(train_c)
     dir_pos = torch.full((len(train_c),), -1, dtype=torch.long)  # combo → its row among the text changes
     dir_pos[torch.as_tensor(np.flatnonzero(plain_of >= 0))] = torch.arange(int((plain_of >= 0).sum()))
@@ -414,7 +416,8 @@ def train(args):
         x = augment(to_batch(imgs[idx]), rng)
         y = torch.as_tensor(labels[idx])
         if pairs is not None:  # one forward pass, so that the stem's batch statistics see all of it
-            pi = rng.integers(len(pairs["labels"]), size=args.pair_batch)
+            pi = (pair_batch(pair_family, args.pair_batch, rng) if args.direction_both
+                  else rng.integers(len(pairs["labels"]), size=args.pair_batch))
             x = torch.cat([x, to_batch(pairs["plain"][pi]), to_batch(pairs["attributed"][pi])])
         img_raw = model.encode_image(enc.preprocess(x))
         img = F.normalize(img_raw[:len(y)], dim=-1)
@@ -440,7 +443,8 @@ def train(args):
         if pairs is not None:  # the image change of each pair retrieves its text change (directions.py)
             change = img_raw[len(y) + args.pair_batch:] - img_raw[len(y):len(y) + args.pair_batch]
             _, dirs = text_directions(txt_raw[:len(train_c)], plain_of)
-            loss_dir = direction_loss(change, dirs, dir_pos[torch.as_tensor(pairs["labels"][pi])], dir_scale.exp())
+            loss_dir = direction_loss(change, dirs, dir_pos[torch.as_tensor(pairs["labels"][pi])], dir_scale.exp(),
+                                      both=args.direction_both)
             loss = loss + args.direction_weight * loss_dir
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -543,7 +547,7 @@ def _command(settings: dict) -> str:
     for k, v in settings.items():
         if k in ("cache", "threads", "out", "report_only", "reference_meshes") or v is None or v is False \
                 or (k in ("objects", "held_out_objects", "generic", "pairs", "pair_mild") and not v) \
-                or (k in ("pair_batch", "direction_weight") and not settings.get("pairs")):
+                or (k in ("pair_batch", "direction_weight", "direction_both") and not settings.get("pairs")):
             continue
         flags.append(f"--{k.replace('_', '-')}" + ("" if v is True else f" {v!r}" if isinstance(v, float) else f" {v}"))
     return "python training/train_bundled.py " + " ".join(flags)
@@ -782,6 +786,9 @@ def main():
                    help="share of the primitives' pairs with the attribute at a mild strength (families.MILD)")
     p.add_argument("--pair-batch", type=int, default=16, help="pairs per step")
     p.add_argument("--direction-weight", type=float, default=1.0, help="weight of the direction loss")
+    p.add_argument("--direction-both", action="store_true",
+                   help="the direction loss both ways (text change → image change too), with batches holding two "
+                        "pairs of each family (directions.direction_loss, pair_batch)")
     p.add_argument("--reference-meshes", default=str(Path(__file__).resolve().parents[2] / "shared" / "meshes"),
                    help="folder of the reference meshes to score on (held out; skipped when absent)")
     p.add_argument("--init", help="weights (.safetensors) to start from instead of a random initialisation; "
