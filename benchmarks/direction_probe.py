@@ -1,14 +1,16 @@
-"""Which way do the demo's two CLIP terms pull a sphere for "a tall sphere"? A static probe.
+"""Which way do the demo's two CLIP terms pull a shape for "a tall X"? A static probe.
 
     python benchmarks/direction_probe.py [--weights A.safetensors B.safetensors …] [--views 12]
+        [--mesh PATH --noun vase]
 
-The unit sphere stretched along y by s (s < 1 flatter, s > 1 taller) is rendered from the demo
-preset's cameras (framed to the stretched shape, half of them from below and upside down), and for
-each prompt the two CLIP terms of ``guidance.losses`` are scored as a run scores them: the cosine of
-the views to the prompt, and the directional cosine of the image change (against the plain sphere
-seen from the same cameras) to the text change from "a sphere". A run driven by "a tall sphere"
+The unit sphere (or ``--mesh``, normalised as a run normalises it, y up) stretched along y by s
+(s < 1 flatter, s > 1 taller), and twisted about y by a degrees from bottom to top, is rendered from
+the demo preset's cameras (framed to the deformed shape, half of them from below and upside down),
+and for each prompt the two CLIP terms of ``guidance.losses`` are scored as a run scores them: the
+cosine of the views to the prompt, and the directional cosine of the image change (against the
+plain shape seen from the same cameras) to the text change from "a/an X". A run driven by "a tall X"
 grows only if both columns rise with s on both sides of 1; a model whose directional column is
-higher below 1 than above it pulls the sphere flat. One table per weights file (default: the shipped).
+higher below 1 than above it pulls the shape flat. One table per weights file (default: the shipped).
 """
 from __future__ import annotations
 
@@ -19,15 +21,15 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from mideform.geometry import load_mesh, normalize
 from mideform.geometry.shapes import icosphere
 from mideform.guidance.losses import clip_loss, delta_clip_loss
 from mideform.render.cameras import sample_cameras
 from mideform.render.colour import linear_to_srgb
 from mideform.render.renderer import Renderer
 
-PROMPTS = ("a tall sphere", "a flat sphere")
-BASE = "a sphere"
 STRETCH = (0.6, 0.8, 0.9, 1.1, 1.25, 1.6)
+TWIST = (30, 60, 120)  # degrees from bottom to top
 
 
 def embed(enc, renderer, V: np.ndarray, cams, seed: int) -> torch.Tensor:
@@ -39,20 +41,29 @@ def embed(enc, renderer, V: np.ndarray, cams, seed: int) -> torch.Tensor:
         return enc.encode_image(linear_to_srgb(torch.stack(imgs).permute(0, 3, 1, 2)))
 
 
-def probe(enc, views: int, res: int, seed: int = 1) -> list[dict]:
-    P, F0 = icosphere(3)
+def twisted(V: np.ndarray, degrees: float) -> np.ndarray:
+    """V (n,3) turned about y by an angle growing linearly from -degrees/2 at the bottom to +degrees/2 at the top."""
+    t = (V[:, 1] - V[:, 1].min()) / max(np.ptp(V[:, 1]), 1e-12)
+    a = np.radians(degrees) * (t - 0.5)
+    x, y, z = V.T
+    return np.c_[x * np.cos(a) - z * np.sin(a), y, x * np.sin(a) + z * np.cos(a)]
+
+
+def probe(enc, views: int, res: int, P: np.ndarray, F0: np.ndarray, noun: str, seed: int = 1) -> list[dict]:
+    """One row per deformation of P (n,3), F0 (m,3): the cosine and directional scores of each prompt."""
+    base = f"{'an' if noun[0] in 'aeiou' else 'a'} {noun}"
+    prompts = tuple(f"a {a} {noun}" for a in ("tall", "flat", "twisted"))
     renderer = Renderer(P, F0, res=res, spp=4)
-    text = {p: enc.encode_text([p])[0] for p in PROMPTS + (BASE,)}
+    text = {p: enc.encode_text([p])[0] for p in prompts + (base,)}
     rows = []
-    for s in STRETCH:
-        V = P * [1.0, s, 1.0]
+    for name, V in [(f"×{s:g}", P * [1.0, s, 1.0]) for s in STRETCH] + [(f"{a}°", twisted(P, a)) for a in TWIST]:
         extent = float(np.abs(V).max())
         cams = sample_cameras(np.random.default_rng(seed), views, extent=extent, framed=True, flip=0.5)
         img, src = embed(enc, renderer, V, cams, seed), embed(enc, renderer, P, cams, seed)
-        row = {"stretch": s}
-        for p in PROMPTS:
+        row = {"deformation": name}
+        for p in prompts:
             row[f"cos '{p}'"] = float(-clip_loss(F.normalize(img, dim=-1), F.normalize(text[p], dim=-1)))
-            row[f"dir '{p}'"] = float(-delta_clip_loss(img, src, text[p], text[BASE]))
+            row[f"dir '{p}'"] = float(-delta_clip_loss(img, src, text[p], text[base]))
         rows.append(row)
     return rows
 
@@ -62,18 +73,25 @@ def main():
     p.add_argument("--weights", nargs="+", default=[None], help="bundled-architecture weights (default: the shipped)")
     p.add_argument("--views", type=int, default=12)
     p.add_argument("--res", type=int, default=128)
+    p.add_argument("--mesh", help="a mesh (y up) instead of the sphere")
+    p.add_argument("--noun", default="sphere", help="the noun of the prompts: 'a tall NOUN' from 'a/an NOUN'")
     a = p.parse_args()
+    if a.mesh:
+        m = load_mesh(a.mesh)
+        P, F0 = normalize(m.V)[0], m.F
+    else:
+        P, F0 = icosphere(3)
     import mideform.guidance.encoders.specs as specs
     from mideform.guidance.encoders import load_encoder
 
     shipped = specs.BUNDLED_WEIGHTS
     for w in a.weights:
         specs.BUNDLED_WEIGHTS = w or shipped  # bundled_encoder() reads the config beside the weights
-        rows = probe(load_encoder("bundled"), a.views, a.res)
-        print(f"\n{Path(w).resolve() if w else 'shipped weights'}\n")
+        rows = probe(load_encoder("bundled"), a.views, a.res, P, F0, a.noun)
+        print(f"\n{Path(w).resolve() if w else 'shipped weights'}: {a.mesh or 'sphere'}\n")
         print("| " + " | ".join(rows[0]) + " |\n|" + "---|" * len(rows[0]))
         for r in rows:
-            print("| " + " | ".join(f"{v:.3f}" if k != "stretch" else f"×{v:g}" for k, v in r.items()) + " |")
+            print("| " + " | ".join(f"{v:.3f}" if k != "deformation" else v for k, v in r.items()) + " |")
 
 
 if __name__ == "__main__":

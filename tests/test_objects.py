@@ -82,3 +82,18 @@ def test_a_twisted_vase_looks_different_from_the_plain_one():
     round_lathe = _lathe(_profile(lambda t: 0.3 + 0.2 * np.sin(np.pi * t), 0.0, 2.0))
     assert moved(*vase) > 0.05
     assert moved(*vase) > 3 * moved(*round_lathe)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_weak_attributes_lie_between_the_plain_object_and_the_usual_strength(seed):
+    """``attribute_mesh(weak=True)`` (mild pairs, ``--pair-mild-objects``): taller than the plain
+    chair but less tall than the usual "tall", and twisted less than the usual "twisted"."""
+    from mideform.evaluate.metrics import aspect_ratio, twist
+    from training.objects import attribute_mesh
+
+    V0, F = object_mesh("chair", np.random.default_rng(seed))
+    plain = attribute_mesh(V0, F, None, None, np.random.default_rng(seed), turn=0.0)
+    tall = {w: attribute_mesh(V0, F, "tall", None, np.random.default_rng(seed), turn=0.0, weak=w) for w in (False, True)}
+    assert aspect_ratio(plain) < aspect_ratio(tall[True]) < aspect_ratio(tall[False])
+    turned = {w: attribute_mesh(V0, F, None, "twisted", np.random.default_rng(seed), turn=0.0, weak=w) for w in (False, True)}
+    assert 20 < twist(plain, turned[True]) < twist(plain, turned[False])

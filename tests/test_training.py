@@ -107,16 +107,26 @@ def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
     proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "2", "--shapes", "6", "--pairs", "4", "--pair-batch",
                            "2", "--held-out", "4", "--held-out-instances", "1", "--eval-every", "0", "--batch", "6",
                            "--res", "32", "--views", "1", "--reference-meshes", str(tmp_path / "none"),
+                           "--generic", "0.3", "--pair-generic", "0.5", "--direction-both",
                            "--out", str(tmp_path)], capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-2000:]
     meta = json.loads((tmp_path / "bundled.json").read_text())
     assert all("direction_loss" in c for c in meta["curve"])
+    assert meta["settings"]["pair_generic"] == 0.5 and meta["settings"]["direction_both"] is True
     train_c, _ = split_combos(4, 0)
     ds = meta["direction_scores_shipped"]
     assert ds["n_pairs"] == ds["n_directions"] == int((plain_index(train_c) >= 0).sum()) > 100
     assert 0.0 <= ds["change_to_text_change_R@1"] <= ds["change_to_text_change_R@5"] <= 1.0
     md = (tmp_path / "bundled.md").read_text()
-    assert "**Directions**" in md and "--pairs 4" in md
+    assert "**Directions**" in md and "--pairs 4" in md and "--pair-generic 0.5" in md and "generic text change" in md
+
+
+def test_pair_generic_without_generic_captions_is_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "2", "--pairs", "2", "--res", "16",
+                           "--views", "1", "--held-out", "4", "--held-out-instances", "1", "--pair-generic", "0.5",
+                           "--reference-meshes", str(tmp_path / "none"), "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode != 0 and proc.stderr.strip().splitlines()[-1] == "--pair-generic needs --generic G > 0 and --pairs N > 0"
 
 
 def test_reproduce_replays_the_shipped_chain_in_order(tmp_path):

@@ -269,23 +269,23 @@ def object_surface(kind: str, V: np.ndarray, F: np.ndarray, rng: np.random.Gener
 
 
 def attribute_mesh(V: np.ndarray, F: np.ndarray, size: str | None = None, modifier: str | None = None,
-                   rng: np.random.Generator | None = None, turn: float | None = None):
+                   rng: np.random.Generator | None = None, turn: float | None = None, weak: bool = False):
     """Any mesh V (n,3), F (m,3), y up, with an optional size (``SIZES``) and modifier (``DEFORMS`` or
     ``SURFACES``), as ``families.attributed_shape`` does for primitives: normalised, surface detail,
     the deformation, the size, a turn about y (random, or ``turn`` radians), normalised again.
-    Returns V (n,3)."""
+    ``weak``: the size and deformation at a mild strength (``families.MILD``). Returns V (n,3)."""
     rng = rng if rng is not None else np.random.default_rng(0)
     V = normalize(V)[0]
     if modifier in SURFACES:
         V = object_surface(modifier, V, F, rng)
     elif modifier in DEFORMS:
-        V = _deform(modifier, V, rng)
+        V = _deform(modifier, V, rng, weak)
     elif modifier is not None:
         raise ValueError(f"unknown modifier {modifier!r}; choose from {', '.join(DEFORMS + SURFACES)}")
     if size is not None:
         if size not in SIZES:
             raise ValueError(f"unknown size {size!r}; choose from {', '.join(SIZES)}")
-        V = _size(size, V, rng)
+        V = _size(size, V, rng, weak)
     a = rng.uniform(0, 2 * np.pi) if turn is None else turn
     R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
     return normalize(V @ R.T)[0]

@@ -51,7 +51,8 @@ from mideform.render.renderer import Renderer
 from mideform.geometry.shapes import icosphere
 from training.families import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
                                _roundness, attributed_shape, caption, torus)
-from training.directions import direction_loss, direction_retrieval, pair_batch, plain_index, text_directions
+from training.directions import (direction_logits, direction_loss, direction_retrieval, pair_batch, plain_index,
+                                 text_directions)
 from training.objects import OBJECTS, SPOT, attribute_mesh, attributed_object, object_mesh
 
 OBJECT_FAMILIES = OBJECTS + (SPOT,)  # written here (objects.py) and spot the cow (CC0)
@@ -115,7 +116,7 @@ class ShapeRenderer:
 
     def __init__(self, res: int, spp: int, camera: str = "framed", rounded: float = ROUNDED,
                  rounded_captions: float = 0.0, elev_beta: float = REFERENCE_ELEV_BETA, mild: float = 0.0,
-                 band: str = "train"):
+                 band: str = "train", mild_objects: bool = False):
         self.res, self.spp = res, spp
         self.sphere = Renderer(*icosphere(4), res=res, spp=spp)
         self.torus = Renderer(*torus(), res=res, spp=spp)
@@ -126,6 +127,7 @@ class ShapeRenderer:
         self.rounded_captions = rounded_captions
         self.elev_beta = elev_beta
         self.mild = mild
+        self.mild_objects = mild_objects  # pairs only: objects' sizes and deformations mild too, at the same rate
 
     def edges(self, combo, rng) -> float | None:
         """Edge exponent of a plain flat-faced shape when rounded captions are on: "a rounded …"
@@ -178,7 +180,8 @@ class ShapeRenderer:
         turn = float(rng.uniform(0, 2 * np.pi))
         if fam in OBJECT_FAMILIES:
             V0, F = object_mesh(fam, rng, self.band)
-            Va = attribute_mesh(V0, F, size, mod, rng, turn=turn)
+            weak = self.mild_objects and mod not in SURFACES and rng.random() < self.mild
+            Va = attribute_mesh(V0, F, size, mod, rng, turn=turn, weak=weak)
             Vp = attribute_mesh(V0, F, None, None, rng, turn=turn)
             return Vp, Va, self._object_renderer(fam, Va, F)
         edges = _roundness(rng, self.rounded) if fam in FLAT_FACED else None  # one base shape for both
@@ -219,15 +222,17 @@ def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="fra
     return np.stack(imgs), np.array(labels)
 
 
-def make_pairs(combo_list, n_pairs, n_views, res, spp, seed, desc, camera="framed", band="train", mild=0.0):
+def make_pairs(combo_list, n_pairs, n_views, res, spp, seed, desc, camera="framed", band="train", mild=0.0,
+               mild_objects=False):
     """(plain images (N,res,res,3) uint8, attributed images (N,res,res,3), caption index (N,)) for
     n_pairs shapes (each combo once when n_pairs is not larger) drawn from the combos of
     ``combo_list`` that have a size or modifier and whose family's plain combo is in the list
     (``ShapeRenderer.render_pair``; the plain caption is ``directions.plain_index``). ``mild``: the
     share of primitives whose attribute is at a mild strength (``families.MILD``): a deformation's
-    first steps are small changes, and their direction is what the directional loss follows."""
+    first steps are small changes, and their direction is what the directional loss follows;
+    ``mild_objects``: the objects' sizes and deformations too (surface detail stays at full strength)."""
     rng = np.random.default_rng(seed)
-    sr = ShapeRenderer(res, spp, camera, band=band, mild=mild)
+    sr = ShapeRenderer(res, spp, camera, band=band, mild=mild, mild_objects=mild_objects)
     ok = np.flatnonzero(plain_index(combo_list) >= 0)
     picks = ok[rng.integers(len(ok), size=n_pairs)] if n_pairs > len(ok) else ok
     plain, attributed, labels = [], [], []
@@ -334,7 +339,7 @@ def _load_or_render(args, train_c) -> dict:
 
 def _load_or_render_pairs(args, train_c) -> dict:
     """The paired renders (``--pairs``), from ``--cache``'s ``_pairs`` twin if made with the same settings."""
-    key = {k: getattr(args, k) for k in ("pairs", "pair_mild", "views", "res", "spp", "held_out", "seed", "camera", "rounded",
+    key = {k: getattr(args, k) for k in ("pairs", "pair_mild", "pair_mild_objects", "views", "res", "spp", "held_out", "seed", "camera", "rounded",
                                          "rounded_captions", "objects", "held_out_objects")}
     cache = Path(args.cache).with_name(Path(args.cache).stem + "_pairs.npz") if args.cache else None
     if cache is not None and cache.is_file():
@@ -342,7 +347,8 @@ def _load_or_render_pairs(args, train_c) -> dict:
             if json.loads(str(z["key"])) == key:
                 return {k: z[k] for k in z.files if k != "key"}
     plain, attributed, labels = make_pairs(train_c, args.pairs, args.views, args.res, args.spp, args.seed + 700,
-                                           "render pairs", args.camera, mild=args.pair_mild)
+                                           "render pairs", args.camera, mild=args.pair_mild,
+                                           mild_objects=args.pair_mild_objects)
     data = dict(plain=plain, attributed=attributed, labels=labels)
     if cache is not None:
         np.savez(cache, key=json.dumps(key), **data)
@@ -372,6 +378,8 @@ def direction_scores(enc: ClipEncoder, plain, attributed, labels, combos) -> dic
 
 def train(args):
     torch.manual_seed(args.seed)
+    if args.pair_generic and not (args.generic and args.pairs):
+        raise SystemExit("--pair-generic needs --generic G > 0 and --pairs N > 0")
     torch.set_num_threads(args.threads)
     t0 = time.time()
     train_c, held_c = split_combos(args.held_out, args.seed, args.rounded_captions, args.held_out_objects,
@@ -383,6 +391,10 @@ def train(args):
     pairs = _load_or_render_pairs(args, train_c) if args.pairs else None
     if pairs is not None:
         pair_family = np.array([train_c[k][0] for k in pairs["labels"]])
+    if args.pair_generic:  # the generic text changes, "an object" → "a tall object", and each pair's among them
+        gen_plain = train_caps.index(generic_caption(None, None))
+        gen_rows = sorted(set(generic_of.tolist()) - {gen_plain})
+        gen_target = torch.tensor([gen_rows.index(int(generic_of[k])) for k in pairs["labels"]])
     plain_of = plain_index(train_c)
     dir_pos = torch.full((len(train_c),), -1, dtype=torch.long)  # combo → its row among the text changes
     dir_pos[torch.as_tensor(np.flatnonzero(plain_of >= 0))] = torch.arange(int((plain_of >= 0).sum()))
@@ -446,6 +458,10 @@ def train(args):
             loss_dir = direction_loss(change, dirs, dir_pos[torch.as_tensor(pairs["labels"][pi])], dir_scale.exp(),
                                       both=args.direction_both)
             loss = loss + args.direction_weight * loss_dir
+            if args.pair_generic:  # the same change retrieves its generic text change too
+                gdirs = F.normalize(txt_raw[gen_rows] - txt_raw[gen_plain], dim=-1)
+                loss_gen = F.cross_entropy(dir_scale.exp() * direction_logits(change, gdirs), gen_target[pi])
+                loss = loss + args.pair_generic * loss_gen
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, 5.0)
@@ -546,7 +562,7 @@ def _command(settings: dict) -> str:
     flags = []
     for k, v in settings.items():
         if k in ("cache", "threads", "out", "report_only", "reference_meshes") or v is None or v is False \
-                or (k in ("objects", "held_out_objects", "generic", "pairs", "pair_mild") and not v) \
+                or (k in ("objects", "held_out_objects", "generic", "pairs", "pair_mild", "pair_generic") and not v) \
                 or (k in ("pair_batch", "direction_weight", "direction_both") and not settings.get("pairs")):
             continue
         flags.append(f"--{k.replace('_', '-')}" + ("" if v is True else f" {v!r}" if isinstance(v, float) else f" {v}"))
@@ -672,7 +688,12 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
             f"rendered plain and with an attribute from the same {settings['views']} views, and each step "
             f"{settings['pair_batch']} such pairs' image change E(attributed) − E(plain) was asked to retrieve its "
             f"caption's text change (weight {settings['direction_weight']:g}"
-            + (f"; {settings['pair_mild']:.0%} of the primitives' pairs at a mild strength" if settings.get("pair_mild") else "")
+            + (f"; {settings['pair_mild']:.0%} of the " + ("" if settings.get("pair_mild_objects") else "primitives' ")
+               + "pairs at a mild strength" if settings.get("pair_mild") else "")
+            + ("; both ways, text change to image change too, in batches with two pairs of each family"
+               if settings.get("direction_both") else "")
+            + (f"; and, with weight {settings['pair_generic']:g}, its generic text change ('an object' → 'a tall "
+               "object') among the generic ones" if settings.get("pair_generic") else "")
             + f"). On {ds['n_pairs']} new pairs, one per "
             f"training caption with a size or modifier, among {ds['n_directions']} text changes: R@1 "
             f"{ds['change_to_text_change_R@1']:.3f}, R@5 {ds['change_to_text_change_R@5']:.3f}, mean cosine to "
@@ -784,6 +805,11 @@ def main():
                         "loss (training/directions.py; 0: off)")
     p.add_argument("--pair-mild", type=float, default=0.0, metavar="M",
                    help="share of the primitives' pairs with the attribute at a mild strength (families.MILD)")
+    p.add_argument("--pair-mild-objects", action="store_true",
+                   help="the objects' pairs at a mild strength too, at the --pair-mild rate (sizes and deformations)")
+    p.add_argument("--pair-generic", type=float, default=0.0, metavar="W",
+                   help="weight of a second direction loss: each pair's image change retrieves its generic text "
+                        "change ('an object' → 'a tall object') among the generic ones (needs --generic)")
     p.add_argument("--pair-batch", type=int, default=16, help="pairs per step")
     p.add_argument("--direction-weight", type=float, default=1.0, help="weight of the direction loss")
     p.add_argument("--direction-both", action="store_true",
