@@ -6,6 +6,7 @@
 The unit sphere (or ``--mesh``, normalised as a run normalises it, y up) stretched along y by s
 (s < 1 flatter, s > 1 taller), and twisted about y by a degrees from bottom to top, is rendered from
 the demo preset's cameras (framed to the deformed shape, half of them from below and upside down),
+and for the sphere also blended towards the cube (the demo's "a cube" from "a sphere"),
 and for each prompt the two CLIP terms of ``guidance.losses`` are scored as a run scores them: the
 cosine of the views to the prompt, and the directional cosine of the image change (against the
 plain shape seen from the same cameras) to the text change from "a/an X". A run driven by "a tall X"
@@ -30,6 +31,7 @@ from mideform.render.renderer import Renderer
 
 STRETCH = (0.6, 0.8, 0.9, 1.1, 1.25, 1.6)
 TWIST = (30, 60, 120)  # degrees from bottom to top
+CUBE = (0.25, 0.5, 0.75)  # blend from the sphere to its projection onto the cube
 
 
 def embed(enc, renderer, V: np.ndarray, cams, seed: int) -> torch.Tensor:
@@ -52,11 +54,16 @@ def twisted(V: np.ndarray, degrees: float) -> np.ndarray:
 def probe(enc, views: int, res: int, P: np.ndarray, F0: np.ndarray, noun: str, seed: int = 1) -> list[dict]:
     """One row per deformation of P (n,3), F0 (m,3): the cosine and directional scores of each prompt."""
     base = f"{'an' if noun[0] in 'aeiou' else 'a'} {noun}"
-    prompts = tuple(f"a {a} {noun}" for a in ("tall", "flat", "twisted"))
+    prompts = tuple(f"a {a} {noun}" for a in ("tall", "flat", "twisted")) + (("a cube",) if noun == "sphere" else ())
     renderer = Renderer(P, F0, res=res, spp=4)
     text = {p: enc.encode_text([p])[0] for p in prompts + (base,)}
     rows = []
-    for name, V in [(f"×{s:g}", P * [1.0, s, 1.0]) for s in STRETCH] + [(f"{a}°", twisted(P, a)) for a in TWIST]:
+    shapes = [(f"×{s:g}", P * [1.0, s, 1.0]) for s in STRETCH] + [(f"{a}°", twisted(P, a)) for a in TWIST]
+    if noun == "sphere":
+        U = P / np.linalg.norm(P, axis=1, keepdims=True)
+        on_cube = U / np.abs(U).max(1, keepdims=True)  # each point pushed out onto the cube
+        shapes += [(f"cube {t:.0%}", (1 - t) * P + t * on_cube) for t in CUBE]
+    for name, V in shapes:
         extent = float(np.abs(V).max())
         cams = sample_cameras(np.random.default_rng(seed), views, extent=extent, framed=True, flip=0.5)
         img, src = embed(enc, renderer, V, cams, seed), embed(enc, renderer, P, cams, seed)
