@@ -16,11 +16,15 @@ higher below 1 than above it pulls the shape flat. One table per weights file (d
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
+
+# the repository root, so that training.families imports when this file is run as a script
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mideform.geometry import load_mesh, normalize
 from mideform.geometry.shapes import icosphere
@@ -28,6 +32,7 @@ from mideform.guidance.losses import clip_loss, delta_clip_loss
 from mideform.render.cameras import sample_cameras
 from mideform.render.colour import linear_to_srgb
 from mideform.render.renderer import Renderer
+from training.families import _base, twist_about_y
 
 STRETCH = (0.6, 0.8, 0.9, 1.1, 1.25, 1.6)
 TWIST = (30, 60, 120)  # degrees from bottom to top
@@ -43,14 +48,6 @@ def embed(enc, renderer, V: np.ndarray, cams, seed: int) -> torch.Tensor:
         return enc.encode_image(linear_to_srgb(torch.stack(imgs).permute(0, 3, 1, 2)))
 
 
-def twisted(V: np.ndarray, degrees: float) -> np.ndarray:
-    """V (n,3) turned about y by an angle growing linearly from -degrees/2 at the bottom to +degrees/2 at the top."""
-    t = (V[:, 1] - V[:, 1].min()) / max(np.ptp(V[:, 1]), 1e-12)
-    a = np.radians(degrees) * (t - 0.5)
-    x, y, z = V.T
-    return np.c_[x * np.cos(a) - z * np.sin(a), y, x * np.sin(a) + z * np.cos(a)]
-
-
 def probe(enc, views: int, res: int, P: np.ndarray, F0: np.ndarray, noun: str, seed: int = 1) -> list[dict]:
     """One row per deformation of P (n,3), F0 (m,3): the cosine and directional scores of each prompt."""
     base = f"{'an' if noun[0] in 'aeiou' else 'a'} {noun}"
@@ -58,10 +55,9 @@ def probe(enc, views: int, res: int, P: np.ndarray, F0: np.ndarray, noun: str, s
     renderer = Renderer(P, F0, res=res, spp=4)
     text = {p: enc.encode_text([p])[0] for p in prompts + (base,)}
     rows = []
-    shapes = [(f"×{s:g}", P * [1.0, s, 1.0]) for s in STRETCH] + [(f"{a}°", twisted(P, a)) for a in TWIST]
+    shapes = [(f"×{s:g}", P * [1.0, s, 1.0]) for s in STRETCH] + [(f"{a}°", twist_about_y(P, np.radians(a))) for a in TWIST]
     if noun == "sphere":
-        U = P / np.linalg.norm(P, axis=1, keepdims=True)
-        on_cube = U / np.abs(U).max(1, keepdims=True)  # each point pushed out onto the cube
+        on_cube = _base("box", P / np.linalg.norm(P, axis=1, keepdims=True))  # each point pushed out onto the cube
         shapes += [(f"cube {t:.0%}", (1 - t) * P + t * on_cube) for t in CUBE]
     for name, V in shapes:
         extent = float(np.abs(V).max())

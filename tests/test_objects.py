@@ -93,7 +93,9 @@ def test_weak_attributes_lie_between_the_plain_object_and_the_usual_strength(see
 
     V0, F = object_mesh("chair", np.random.default_rng(seed))
     plain = attribute_mesh(V0, F, None, None, np.random.default_rng(seed), turn=0.0)
-    tall = {w: attribute_mesh(V0, F, "tall", None, np.random.default_rng(seed), turn=0.0, weak=w) for w in (False, True)}
+    tall = {w: attribute_mesh(V0, F, "tall", None, np.random.default_rng(seed), turn=0.0, weak=w)
+            for w in (False, True)}
     assert aspect_ratio(plain) < aspect_ratio(tall[True]) < aspect_ratio(tall[False])
-    turned = {w: attribute_mesh(V0, F, None, "twisted", np.random.default_rng(seed), turn=0.0, weak=w) for w in (False, True)}
+    turned = {w: attribute_mesh(V0, F, None, "twisted", np.random.default_rng(seed), turn=0.0, weak=w)
+              for w in (False, True)}
     assert 20 < twist(plain, turned[True]) < twist(plain, turned[False])

@@ -126,7 +126,8 @@ def test_pair_generic_without_generic_captions_is_one_line(tmp_path):
                            "--views", "1", "--held-out", "4", "--held-out-instances", "1", "--pair-generic", "0.5",
                            "--reference-meshes", str(tmp_path / "none"), "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=600)
-    assert proc.returncode != 0 and proc.stderr.strip().splitlines()[-1] == "--pair-generic needs --generic G > 0 and --pairs N > 0"
+    assert proc.returncode != 0
+    assert proc.stderr.strip().splitlines()[-1] == "--pair-generic needs --generic G > 0 and --pairs N > 0"
 
 
 def test_reproduce_replays_the_shipped_chain_in_order(tmp_path):

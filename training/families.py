@@ -149,9 +149,16 @@ def _deform(kind: str, V: np.ndarray, rng: np.random.Generator, weak: bool = Fal
         k = _strength(f, kind, rng, weak) * sign
         return np.c_[x + k * (y - y.min()) ** 2 * 0.6, y, z]
     if kind == "twisted":
-        a = _strength(rng.uniform(1.6, 2.6), kind, rng, weak) * (t - 0.5)
-        return np.c_[x * np.cos(a) - z * np.sin(a), y, x * np.sin(a) + z * np.cos(a)]
+        return twist_about_y(V, _strength(rng.uniform(1.6, 2.6), kind, rng, weak))
     raise ValueError(f"unknown deformation {kind!r}")
+
+
+def twist_about_y(V: np.ndarray, angle: float) -> np.ndarray:
+    """V (n,3) turned about y by an angle growing linearly from −angle/2 at the bottom to +angle/2
+    at the top (radians; the twist of ``metrics.twist`` is ``angle``). Returns V (n,3)."""
+    x, y, z = V.T
+    a = angle * ((y - y.min()) / max(np.ptp(y), 1e-9) - 0.5)
+    return np.c_[x * np.cos(a) - z * np.sin(a), y, x * np.sin(a) + z * np.cos(a)]
 
 
 def _size(kind: str, V: np.ndarray, rng: np.random.Generator, weak: bool = False) -> np.ndarray:

@@ -339,8 +339,8 @@ def _load_or_render(args, train_c) -> dict:
 
 def _load_or_render_pairs(args, train_c) -> dict:
     """The paired renders (``--pairs``), from ``--cache``'s ``_pairs`` twin if made with the same settings."""
-    key = {k: getattr(args, k) for k in ("pairs", "pair_mild", "pair_mild_objects", "views", "res", "spp", "held_out", "seed", "camera", "rounded",
-                                         "rounded_captions", "objects", "held_out_objects")}
+    key = {k: getattr(args, k) for k in ("pairs", "pair_mild", "pair_mild_objects", "views", "res", "spp", "held_out",
+                                         "seed", "camera", "rounded", "rounded_captions", "objects", "held_out_objects")}
     cache = Path(args.cache).with_name(Path(args.cache).stem + "_pairs.npz") if args.cache else None
     if cache is not None and cache.is_file():
         with np.load(cache, allow_pickle=False) as z:
