@@ -51,6 +51,28 @@ def test_a_pair_is_one_shape_plain_and_stretched_the_same_way_round(family):
         assert np.abs(k * Vp[:, [0, 2]] - Va[:, [0, 2]]).max() < 1e-6  # the sections agree up to one scale
 
 
+@pytest.mark.parametrize("family", ["box", "cone"])
+def test_a_family_change_moves_the_sphere_towards_the_family_and_a_mild_one_part_way(family):
+    """``sphere_to``: fully, the sphere's points lie on the family's surface; mildly, between the two."""
+    from training.families import CHANGE_MILD, _base, sphere_to
+    from mideform.geometry.shapes import icosphere
+
+    P, _ = icosphere(4)
+    full, F = sphere_to(family, np.random.default_rng(0), mild=0.0, turn=0.0, rounded=0.0)
+    mild, _ = sphere_to(family, np.random.default_rng(0), mild=1.0, turn=0.0, rounded=0.0)
+    target = _base(family, P)
+    norm = lambda V: (V - (V.min(0) + V.max(0)) / 2) * (2 / np.ptp(V, 0).max())  # noqa: E731
+    assert F.shape[1] == 3 and full.shape == P.shape
+    assert np.abs(full - norm(target)).max() < 1e-9
+    # part of the way: the normalised blend (1 − t)·sphere + t·surface for one share t in CHANGE_MILD
+    ts = np.linspace(0, 1, 1001)
+    err = [np.abs(mild - norm((1 - t) * P + t * target)).max() for t in ts]
+    t = ts[int(np.argmin(err))]
+    assert min(err) < 1e-3 and CHANGE_MILD[0] <= t <= CHANGE_MILD[1]
+    with pytest.raises(ValueError, match="sphere changes into one of"):
+        sphere_to("torus", np.random.default_rng(0))
+
+
 def test_a_pair_is_seen_from_the_same_view():
     from training.train_bundled import ShapeRenderer
 

@@ -107,7 +107,7 @@ def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
     proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "2", "--shapes", "6", "--pairs", "4", "--pair-batch",
                            "2", "--held-out", "4", "--held-out-instances", "1", "--eval-every", "0", "--batch", "6",
                            "--res", "32", "--views", "1", "--reference-meshes", str(tmp_path / "none"),
-                           "--generic", "0.3", "--pair-generic", "0.5", "--direction-both",
+                           "--generic", "0.3", "--pair-generic", "0.5", "--direction-both", "--family-changes", "5",
                            "--out", str(tmp_path)], capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-2000:]
     meta = json.loads((tmp_path / "bundled.json").read_text())
@@ -119,6 +119,7 @@ def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
     assert 0.0 <= ds["change_to_text_change_R@1"] <= ds["change_to_text_change_R@5"] <= 1.0
     md = (tmp_path / "bundled.md").read_text()
     assert "**Directions**" in md and "--pairs 4" in md and "--pair-generic 0.5" in md and "generic text change" in md
+    assert "--family-changes 5 --change-mild 0.5" in md and "'a sphere' → 'a cube'" in md
 
 
 def test_pair_generic_without_generic_captions_is_one_line(tmp_path):

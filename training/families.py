@@ -214,6 +214,30 @@ def attributed_shape(family: str, size: str | None = None, modifier: str | None 
     return (V - (lo + hi) / 2) * (2 / (hi - lo).max()), F
 
 
+CHANGE_FAMILIES = ("box", "cylinder", "cone", "pyramid", "capsule")  # what a sphere can become (same topology)
+CHANGE_MILD = (0.2, 0.6)  # blend of a mild family change
+
+
+def sphere_to(family: str, rng: np.random.Generator, mild: float = 0.0, turn: float | None = None,
+              subdivisions: int = 4, rounded: float = ROUNDED):
+    """A family change from the sphere, the demo's own edit ("a cube" from "a sphere"): the
+    icosphere's points blended towards ``family``'s surface (``_base``, with rounded edges as
+    ``attributed_shape`` draws them), fully, or with probability ``mild`` by a share from
+    ``CHANGE_MILD`` (a deformation's first steps); turned about y by ``turn`` (or at random) and
+    normalised as ``attributed_shape`` normalises. Returns (V (n,3), F (m,3))."""
+    if family not in CHANGE_FAMILIES:
+        raise ValueError(f"a sphere changes into one of {', '.join(CHANGE_FAMILIES)}, not {family!r}")
+    P, F = icosphere(subdivisions)
+    p = _roundness(rng, rounded) if family in FLAT_FACED else np.inf
+    t = rng.uniform(*CHANGE_MILD) if rng.random() < mild else 1.0
+    V = (1 - t) * P + t * _base(family, P, p)
+    a = rng.uniform(0, 2 * np.pi) if turn is None else turn
+    R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    V = V @ R.T
+    lo, hi = V.min(0), V.max(0)
+    return (V - (lo + hi) / 2) * (2 / (hi - lo).max()), F
+
+
 def caption(family: str, size: str | None = None, modifier: str | None = None, rounded: bool = False) -> str:
     """English caption of an attributed shape, e.g. 'a tall twisted box', 'a flat spiky disc',
     'a rounded cube' (``rounded``: a flat-faced shape with well-rounded edges)."""

@@ -50,7 +50,7 @@ from mideform.render.colour import to_uint8
 from mideform.render.renderer import Renderer
 from mideform.geometry.shapes import icosphere
 from training.families import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
-                               _roundness, attributed_shape, caption, torus)
+                               CHANGE_FAMILIES, _roundness, attributed_shape, caption, sphere_to, torus)
 from training.directions import (direction_logits, direction_loss, direction_retrieval, pair_batch, plain_index,
                                  text_directions)
 from training.objects import OBJECTS, SPOT, attribute_mesh, attributed_object, object_mesh
@@ -201,6 +201,20 @@ class ShapeRenderer:
                     out.append(to_uint8(r.render(torch.tensor(V, dtype=torch.float32), cam, bg, seed=seed)))
         return plain, attributed
 
+    def render_change(self, family, rng, n_views: int, mild: float = 0.0) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """The sphere and ``families.sphere_to(family)``, turned alike, seen as ``render_pair`` sees a pair.
+        Returns (sphere views, changed views)."""
+        turn = float(rng.uniform(0, 2 * np.pi))
+        Vp, _ = attributed_shape("sphere", None, None, rng, turn=turn)
+        Va, _ = sphere_to(family, rng, mild=mild, turn=turn, rounded=self.rounded)
+        plain, changed = [], []
+        with torch.no_grad():
+            for cam in self.cameras(rng, n_views):
+                bg, seed = self.sphere.random_background(rng), int(rng.integers(2**31 - 2))
+                for V, out in ((Vp, plain), (Va, changed)):
+                    out.append(to_uint8(self.sphere.render(torch.tensor(V, dtype=torch.float32), cam, bg, seed=seed)))
+        return plain, changed
+
 
 def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="framed", rounded=ROUNDED,
                 rounded_captions=0.0, plain_shapes=0, elev_beta=REFERENCE_ELEV_BETA, mild=0.0, band="train"):
@@ -242,6 +256,21 @@ def make_pairs(combo_list, n_pairs, n_views, res, spp, seed, desc, camera="frame
         attributed += a
         labels += [int(k)] * len(p)
     return np.stack(plain), np.stack(attributed), np.array(labels)
+
+
+def make_changes(n, n_views, res, spp, seed, camera="framed", mild=0.0):
+    """(sphere images (N,res,res,3) uint8, changed images (N,res,res,3), family index into
+    ``CHANGE_FAMILIES`` (N,)) for n family changes from the sphere (``ShapeRenderer.render_change``),
+    the families in turn; ``mild``: the share blended only part of the way (``families.CHANGE_MILD``)."""
+    rng = np.random.default_rng(seed)
+    sr = ShapeRenderer(res, spp, camera)
+    plain, changed, labels = [], [], []
+    for k in tqdm(np.arange(n) % len(CHANGE_FAMILIES), desc="render family changes", unit="pair"):
+        p, a = sr.render_change(CHANGE_FAMILIES[k], rng, n_views, mild)
+        plain += p
+        changed += a
+        labels += [int(k)] * len(p)
+    return np.stack(plain), np.stack(changed), np.array(labels)
 
 
 def to_batch(imgs: np.ndarray) -> torch.Tensor:
@@ -355,6 +384,23 @@ def _load_or_render_pairs(args, train_c) -> dict:
     return data
 
 
+def _load_or_render_changes(args) -> dict:
+    """The family changes (``--family-changes``), from ``--cache``'s ``_changes`` twin if made with the same settings."""
+    key = {k: getattr(args, k) for k in ("family_changes", "change_mild", "views", "res", "spp", "seed", "camera",
+                                         "rounded")}
+    cache = Path(args.cache).with_name(Path(args.cache).stem + "_changes.npz") if args.cache else None
+    if cache is not None and cache.is_file():
+        with np.load(cache, allow_pickle=False) as z:
+            if json.loads(str(z["key"])) == key:
+                return {k: z[k] for k in z.files if k != "key"}
+    plain, changed, labels = make_changes(args.family_changes, args.views, args.res, args.spp, args.seed + 800,
+                                          args.camera, args.change_mild)
+    data = dict(plain=plain, attributed=changed, labels=labels)
+    if cache is not None:
+        np.savez(cache, key=json.dumps(key), **data)
+    return data
+
+
 def direction_eval(settings: dict):
     """(plain images, attributed images, labels into the training combos, training combos): one pair
     per training combo that has a plain one, new instances (seed + 301), one view each."""
@@ -380,6 +426,8 @@ def train(args):
     torch.manual_seed(args.seed)
     if args.pair_generic and not (args.generic and args.pairs):
         raise SystemExit("--pair-generic needs --generic G > 0 and --pairs N > 0")
+    if args.family_changes and not args.pairs:
+        raise SystemExit("--family-changes needs --pairs N > 0 (they join the direction loss's pairs)")
     torch.set_num_threads(args.threads)
     t0 = time.time()
     train_c, held_c = split_combos(args.held_out, args.seed, args.rounded_captions, args.held_out_objects,
@@ -398,6 +446,20 @@ def train(args):
     plain_of = plain_index(train_c)
     dir_pos = torch.full((len(train_c),), -1, dtype=torch.long)  # combo → its row among the text changes
     dir_pos[torch.as_tensor(np.flatnonzero(plain_of >= 0))] = torch.arange(int((plain_of >= 0).sum()))
+    if pairs is not None:
+        pair_target = dir_pos[torch.as_tensor(pairs["labels"])]  # each pair's row among the text changes
+    if args.family_changes:  # sphere → cube etc.: their text changes ("a sphere" → "a cube") follow the attributes'
+        first = {c[0]: k for k, c in reversed(list(enumerate(train_c))) if c[1] is None and c[2] is None}
+        change_rows = torch.tensor([first[f] for f in CHANGE_FAMILIES])
+        changes = _load_or_render_changes(args)
+        n_dirs = int((plain_of >= 0).sum())
+        pairs = {"plain": np.concatenate([pairs["plain"], changes["plain"]]),
+                 "attributed": np.concatenate([pairs["attributed"], changes["attributed"]]),
+                 "labels": pairs["labels"]}
+        pair_target = torch.cat([pair_target, n_dirs + torch.as_tensor(changes["labels"])])
+        pair_family = np.concatenate([pair_family, np.full(len(changes["labels"]), "sphere")])
+        if args.pair_generic:  # a family change has no generic text change
+            gen_target = torch.cat([gen_target, torch.full((len(changes["labels"]),), -100)])
     captions = _eval_captions(vars(args))
     eval_sets = {name: (data[f"ev_{name}"], data[f"lab_{name}"], captions[name]) for name in captions}
     t_data = time.time() - t0
@@ -429,7 +491,7 @@ def train(args):
         y = torch.as_tensor(labels[idx])
         if pairs is not None:  # one forward pass, so that the stem's batch statistics see all of it
             pi = (pair_batch(pair_family, args.pair_batch, rng) if args.direction_both
-                  else rng.integers(len(pairs["labels"]), size=args.pair_batch))
+                  else rng.integers(len(pair_target), size=args.pair_batch))
             x = torch.cat([x, to_batch(pairs["plain"][pi]), to_batch(pairs["attributed"][pi])])
         img_raw = model.encode_image(enc.preprocess(x))
         img = F.normalize(img_raw[:len(y)], dim=-1)
@@ -455,10 +517,11 @@ def train(args):
         if pairs is not None:  # the image change of each pair retrieves its text change (directions.py)
             change = img_raw[len(y) + args.pair_batch:] - img_raw[len(y):len(y) + args.pair_batch]
             _, dirs = text_directions(txt_raw[:len(train_c)], plain_of)
-            loss_dir = direction_loss(change, dirs, dir_pos[torch.as_tensor(pairs["labels"][pi])], dir_scale.exp(),
-                                      both=args.direction_both)
+            if args.family_changes:
+                dirs = torch.cat([dirs, F.normalize(txt_raw[change_rows] - txt_raw[first["sphere"]], dim=-1)])
+            loss_dir = direction_loss(change, dirs, pair_target[pi], dir_scale.exp(), both=args.direction_both)
             loss = loss + args.direction_weight * loss_dir
-            if args.pair_generic:  # the same change retrieves its generic text change too
+            if args.pair_generic and bool((gen_target[pi] >= 0).any()):  # the same change retrieves its generic one too
                 gdirs = F.normalize(txt_raw[gen_rows] - txt_raw[gen_plain], dim=-1)
                 loss_gen = F.cross_entropy(dir_scale.exp() * direction_logits(change, gdirs), gen_target[pi])
                 loss = loss + args.pair_generic * loss_gen
@@ -562,7 +625,9 @@ def _command(settings: dict) -> str:
     flags = []
     for k, v in settings.items():
         if k in ("cache", "threads", "out", "report_only", "reference_meshes") or v is None or v is False \
-                or (k in ("objects", "held_out_objects", "generic", "pairs", "pair_mild", "pair_generic") and not v) \
+                or (k in ("objects", "held_out_objects", "generic", "pairs", "pair_mild", "pair_generic",
+                          "family_changes") and not v) \
+                or (k == "change_mild" and not settings.get("family_changes")) \
                 or (k in ("pair_batch", "direction_weight", "direction_both") and not settings.get("pairs")):
             continue
         flags.append(f"--{k.replace('_', '-')}" + ("" if v is True else f" {v!r}" if isinstance(v, float) else f" {v}"))
@@ -694,6 +759,10 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
                if settings.get("direction_both") else "")
             + (f"; and, with weight {settings['pair_generic']:g}, its generic text change ('an object' → 'a tall "
                "object') among the generic ones" if settings.get("pair_generic") else "")
+            + (f"; {settings['family_changes']} more pairs were a sphere and the sphere blended towards a cube, "
+               f"cylinder, cone, pyramid or capsule ({settings['change_mild']:.0%} of them part of the way), whose "
+               "text change is 'a sphere' → 'a cube' etc., the demo's own edit" if settings.get("family_changes")
+               else "")
             + f"). On {ds['n_pairs']} new pairs, one per "
             f"training caption with a size or modifier, among {ds['n_directions']} text changes: R@1 "
             f"{ds['change_to_text_change_R@1']:.3f}, R@5 {ds['change_to_text_change_R@5']:.3f}, mean cosine to "
@@ -810,6 +879,12 @@ def main():
     p.add_argument("--pair-generic", type=float, default=0.0, metavar="W",
                    help="weight of a second direction loss: each pair's image change retrieves its generic text "
                         "change ('an object' → 'a tall object') among the generic ones (needs --generic)")
+    p.add_argument("--family-changes", type=int, default=0, metavar="N",
+                   help="also N family changes from the sphere (a sphere rendered plain and blended towards a cube, "
+                        "cylinder, cone, pyramid or capsule: families.sphere_to) among the pairs, whose text change is "
+                        "'a sphere' → 'a cube' etc. (needs --pairs; 0: off)")
+    p.add_argument("--change-mild", type=float, default=0.5, metavar="M",
+                   help="share of the family changes blended only part of the way (families.CHANGE_MILD)")
     p.add_argument("--pair-batch", type=int, default=16, help="pairs per step")
     p.add_argument("--direction-weight", type=float, default=1.0, help="weight of the direction loss")
     p.add_argument("--direction-both", action="store_true",
