@@ -122,6 +122,22 @@ def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
     assert "--family-changes 5 --change-mild 0.5" in md and "'a sphere' → 'a cube'" in md
 
 
+def test_a_run_from_cached_renders_says_so_in_its_report(tmp_path):
+    """Rendering time is part of what a stage costs: a second run reading the first one's renders
+    from ``--cache`` records which it reused, and ``bundled.md`` says so beside its time."""
+    args = [sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "4", "--pairs", "2", "--pair-batch", "2",
+            "--held-out", "4", "--held-out-instances", "1", "--eval-every", "0", "--batch", "4", "--res", "16",
+            "--views", "1", "--reference-meshes", str(tmp_path / "none"), "--cache", str(tmp_path / "data.npz")]
+    for run in ("first", "second"):
+        proc = subprocess.run(args + ["--out", str(tmp_path / run)], capture_output=True, text=True, timeout=900)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    first = json.loads((tmp_path / "first" / "bundled.json").read_text())["time_s"]
+    second = json.loads((tmp_path / "second" / "bundled.json").read_text())["time_s"]
+    assert "renders_reused" not in first and second["renders_reused"] == ["shapes", "pairs"]
+    assert "the shapes and pairs read from the `--cache` of an earlier run" in (tmp_path / "second" / "bundled.md").read_text()
+    assert "read from the `--cache`" not in (tmp_path / "first" / "bundled.md").read_text()
+
+
 def test_pair_generic_without_generic_captions_is_one_line(tmp_path):
     proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "2", "--pairs", "2", "--res", "16",
                            "--views", "1", "--held-out", "4", "--held-out-instances", "1", "--pair-generic", "0.5",

@@ -347,7 +347,7 @@ def _load_or_render(args, train_c) -> dict:
     if cache is not None and cache.is_file():
         with np.load(cache, allow_pickle=False) as z:
             if json.loads(str(z["key"])) == key:
-                return {k: z[k] for k in z.files if k != "key"}
+                return {k: z[k] for k in z.files if k != "key"} | {"cached": True}
     prim = [k for k, c in enumerate(train_c) if c[0] not in OBJECT_FAMILIES]
     imgs, labels = make_images([train_c[k] for k in prim], args.shapes, args.views, args.res, args.spp, args.seed,
                                "render train", args.camera, args.rounded, args.rounded_captions, args.plain_shapes,
@@ -374,7 +374,7 @@ def _load_or_render_pairs(args, train_c) -> dict:
     if cache is not None and cache.is_file():
         with np.load(cache, allow_pickle=False) as z:
             if json.loads(str(z["key"])) == key:
-                return {k: z[k] for k in z.files if k != "key"}
+                return {k: z[k] for k in z.files if k != "key"} | {"cached": True}
     plain, attributed, labels = make_pairs(train_c, args.pairs, args.views, args.res, args.spp, args.seed + 700,
                                            "render pairs", args.camera, mild=args.pair_mild,
                                            mild_objects=args.pair_mild_objects)
@@ -392,7 +392,7 @@ def _load_or_render_changes(args) -> dict:
     if cache is not None and cache.is_file():
         with np.load(cache, allow_pickle=False) as z:
             if json.loads(str(z["key"])) == key:
-                return {k: z[k] for k in z.files if k != "key"}
+                return {k: z[k] for k in z.files if k != "key"} | {"cached": True}
     plain, changed, labels = make_changes(args.family_changes, args.views, args.res, args.spp, args.seed + 800,
                                           args.camera, args.change_mild)
     data = dict(plain=plain, attributed=changed, labels=labels)
@@ -435,8 +435,11 @@ def train(args):
     train_caps, generic_of, generic_c = with_generic(train_c) if args.generic else ([c[3] for c in train_c], None, [])
     held_caps = [c[3] for c in held_c]
     data = _load_or_render(args, train_c)
+    reused = ["shapes"] if data.pop("cached", False) else []  # renders read from --cache (bundled.md says so)
     imgs, labels = data["imgs"], data["labels"]
     pairs = _load_or_render_pairs(args, train_c) if args.pairs else None
+    if pairs is not None and pairs.pop("cached", False):
+        reused.append("pairs")
     if pairs is not None:
         pair_family = np.array([train_c[k][0] for k in pairs["labels"]])
     if args.pair_generic:  # the generic text changes, "an object" → "a tall object", and each pair's among them
@@ -452,6 +455,8 @@ def train(args):
         first = {c[0]: k for k, c in reversed(list(enumerate(train_c))) if c[1] is None and c[2] is None}
         change_rows = torch.tensor([first[f] for f in CHANGE_FAMILIES])
         changes = _load_or_render_changes(args)
+        if changes.pop("cached", False):
+            reused.append("family changes")
         n_dirs = int((plain_of >= 0).sum())
         pairs = {"plain": np.concatenate([pairs["plain"], changes["plain"]]),
                  "attributed": np.concatenate([pairs["attributed"], changes["attributed"]]),
@@ -565,7 +570,8 @@ def train(args):
         "settings": {k: v for k, v in vars(args).items() if k != "out"},
         "curve": curve,
         "scores": scores,
-        "time_s": {"data": round(t_data, 1), "train": round(t_train, 1)},
+        "time_s": {"data": round(t_data, 1), "train": round(t_train, 1)}
+        | ({"renders_reused": reused} if reused else {}),
         "torch": torch.__version__,
     }
     if init is not None:
@@ -632,6 +638,15 @@ def _command(settings: dict) -> str:
             continue
         flags.append(f"--{k.replace('_', '-')}" + ("" if v is True else f" {v!r}" if isinstance(v, float) else f" {v}"))
     return "python training/train_bundled.py " + " ".join(flags)
+
+
+def _times(time_s: dict) -> str:
+    """'712 s of rendering, 1018 s of training' for a run's ``time_s``, naming the renders it read from
+    ``--cache`` (made, and timed, by an earlier run)."""
+    reused = time_s.get("renders_reused")
+    return (f"{time_s['data']:.0f} s of rendering"
+            + (f", the {' and '.join(reused)} read from the `--cache` of an earlier run" if reused else "")
+            + f", {time_s['train']:.0f} s of training")
 
 
 def _splits(settings: dict) -> dict:
@@ -787,15 +802,15 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
     while "init" in runs[-1]:
         runs.append(runs[-1]["init"])
     runs = [r for r in reversed(runs) if "settings" in r]
-    stages = [f"`{_command(r['settings'])}` ({r['time_s']['data']:.0f} s of rendering, {r['time_s']['train']:.0f} s "
-              "of training)" for r in runs]
+    stages = [f"`{_command(r['settings'])}` ({_times(r['time_s'])})" for r in runs]
     if len(stages) > 1:
         trained = ("Trained in stages, each starting from the weights of the one before:\n\n"
                    + "\n".join(f"{i + 1}. {st}" for i, st in enumerate(stages)) + "\n\n"
-                   f"on 2 CPU cores (torch {meta['torch']}).")
+                   f"on 2 CPU cores (torch {meta['torch']}): {sum(r['time_s']['train'] for r in runs) / 3600:.1f} h "
+                   f"of training in all.")
     else:
-        trained = (f"Trained by `{_command(settings)}` in {meta['time_s']['data']:.0f} s of rendering and "
-                   f"{meta['time_s']['train']:.0f} s of training on 2 CPU cores (torch {meta['torch']}).")
+        trained = (f"Trained by `{_command(settings)}` ({_times(meta['time_s'])}) on 2 CPU cores "
+                   f"(torch {meta['torch']}).")
     md = f"""# The bundled encoder
 
 {trained} Weights: `bundled.safetensors` (float16); config, data, settings, the whole training curve
