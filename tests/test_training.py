@@ -42,7 +42,8 @@ def test_training_goes_on_from_earlier_weights_and_records_the_chain(tmp_path):
     assert meta["init"]["settings"]["rounded"] == 0 and meta["init"]["settings"]["steps"] == 2
     assert meta["init"]["scores_shipped"] == first_meta["scores_shipped"]
     md = (tmp_path / "b" / "bundled.md").read_text()
-    assert "Trained in stages" in md and "--rounded 0" in md and "--init " in md
+    assert "Trained in stages, each starting from the weights of the one before" in md and "--rounded 0" in md
+    assert str(tmp_path / "a") not in md  # the stage before's output path was that day's; reproduce.py chains them
     missing = subprocess.run([sys.executable, str(SCRIPT), *common, "--init", str(tmp_path / "nope.safetensors"),
                               "--out", str(tmp_path / "c")], capture_output=True, text=True, timeout=600)
     assert missing.returncode != 0 and "no such weights file" in missing.stderr

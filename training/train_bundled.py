@@ -802,7 +802,9 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
     while "init" in runs[-1]:
         runs.append(runs[-1]["init"])
     runs = [r for r in reversed(runs) if "settings" in r]
-    stages = [f"`{_command(r['settings'])}` ({_times(r['time_s'])})" for r in runs]
+    # each stage's --init was the stage before's output (a path of that day); training/reproduce.py chains them
+    stages = [f"`{_command({k: v for k, v in r['settings'].items() if k != 'init'})}` ({_times(r['time_s'])})"
+              for r in runs]
     if len(stages) > 1:
         trained = ("Trained in stages, each starting from the weights of the one before:\n\n"
                    + "\n".join(f"{i + 1}. {st}" for i, st in enumerate(stages)) + "\n\n"
