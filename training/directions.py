@@ -18,17 +18,24 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["plain_index", "text_directions", "direction_logits", "direction_loss", "pair_batch", "direction_retrieval"]
+__all__ = ["plain_combos", "plain_index", "text_directions", "direction_logits", "direction_loss", "pair_batch", "direction_retrieval"]
+
+
+def plain_combos(combos) -> dict:
+    """{family: index in ``combos`` of its plain (family, size, modifier, caption) combo, no size and
+    no modifier}: the first one, "a cube", not a later "a rounded cube"."""
+    plain = {}
+    for k, c in enumerate(combos):
+        if c[1] is None and c[2] is None:
+            plain.setdefault(c[0], k)
+    return plain
 
 
 def plain_index(combos) -> np.ndarray:
     """(len(combos),) int: for each (family, size, modifier, caption) combo with a size or modifier,
-    the index of its family's plain combo (no size, no modifier) in ``combos``; −1 for the plain
-    combos themselves and for families whose plain combo is not in the list."""
-    plain = {}
-    for k, c in enumerate(combos):
-        if c[1] is None and c[2] is None:
-            plain.setdefault(c[0], k)  # the first: "a cube", not a later "a rounded cube"
+    the index of its family's plain combo (``plain_combos``) in ``combos``; −1 for the plain combos
+    themselves and for families whose plain combo is not in the list."""
+    plain = plain_combos(combos)
     return np.array([-1 if (c[1] is None and c[2] is None) else plain.get(c[0], -1) for c in combos])
 
 

@@ -171,6 +171,16 @@ def _size(kind: str, V: np.ndarray, rng: np.random.Generator, weak: bool = False
     return V * scale
 
 
+def _turn_and_frame(V: np.ndarray, rng: np.random.Generator, turn: float | None) -> np.ndarray:
+    """V (n,3) turned about y by ``turn`` radians (or a random turn drawn from ``rng``), then
+    centred on its bounding box with its longest side 2. Returns V (n,3)."""
+    a = rng.uniform(0, 2 * np.pi) if turn is None else turn
+    R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    V = V @ R.T
+    lo, hi = V.min(0), V.max(0)
+    return (V - (lo + hi) / 2) * (2 / (hi - lo).max())
+
+
 def attributed_shape(family: str, size: str | None = None, modifier: str | None = None,
                      rng: np.random.Generator | None = None, subdivisions: int = 4, rounded: float = ROUNDED,
                      edges: float | None = None, mild: float = 0.0, turn: float | None = None):
@@ -207,11 +217,7 @@ def attributed_shape(family: str, size: str | None = None, modifier: str | None 
         if size not in SIZES:
             raise ValueError(f"unknown size {size!r}; choose from {', '.join(SIZES)}")
         V = _size(size, V, rng, weak)
-    a = rng.uniform(0, 2 * np.pi) if turn is None else turn
-    R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
-    V = V @ R.T
-    lo, hi = V.min(0), V.max(0)
-    return (V - (lo + hi) / 2) * (2 / (hi - lo).max()), F
+    return _turn_and_frame(V, rng, turn), F
 
 
 CHANGE_FAMILIES = ("box", "cylinder", "cone", "pyramid", "capsule")  # what a sphere can become (same topology)
@@ -231,11 +237,7 @@ def sphere_to(family: str, rng: np.random.Generator, mild: float = 0.0, turn: fl
     p = _roundness(rng, rounded) if family in FLAT_FACED else np.inf
     t = rng.uniform(*CHANGE_MILD) if rng.random() < mild else 1.0
     V = (1 - t) * P + t * _base(family, P, p)
-    a = rng.uniform(0, 2 * np.pi) if turn is None else turn
-    R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
-    V = V @ R.T
-    lo, hi = V.min(0), V.max(0)
-    return (V - (lo + hi) / 2) * (2 / (hi - lo).max()), F
+    return _turn_and_frame(V, rng, turn), F
 
 
 def caption(family: str, size: str | None = None, modifier: str | None = None, rounded: bool = False) -> str:

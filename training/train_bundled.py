@@ -51,8 +51,8 @@ from mideform.render.renderer import Renderer
 from mideform.geometry.shapes import icosphere
 from training.families import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
                                CHANGE_FAMILIES, _roundness, attributed_shape, caption, sphere_to, torus)
-from training.directions import (direction_logits, direction_loss, direction_retrieval, pair_batch, plain_index,
-                                 text_directions)
+from training.directions import (direction_logits, direction_loss, direction_retrieval, pair_batch, plain_combos,
+                                 plain_index, text_directions)
 from training.objects import OBJECTS, SPOT, attribute_mesh, attributed_object, object_mesh
 
 OBJECT_FAMILIES = OBJECTS + (SPOT,)  # written here (objects.py) and spot the cow (CC0)
@@ -192,14 +192,7 @@ class ShapeRenderer:
     def render_pair(self, combo, rng, n_views: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """``pair_meshes`` seen from the same cameras, backgrounds and noise seeds, as a deformation's
         directional loss compares a render with the source's. Returns (plain views, attributed views)."""
-        Vp, Va, r = self.pair_meshes(combo, rng)
-        plain, attributed = [], []
-        with torch.no_grad():
-            for cam in self.cameras(rng, n_views):
-                bg, seed = r.random_background(rng), int(rng.integers(2**31 - 2))
-                for V, out in ((Vp, plain), (Va, attributed)):
-                    out.append(to_uint8(r.render(torch.tensor(V, dtype=torch.float32), cam, bg, seed=seed)))
-        return plain, attributed
+        return self._render_both(*self.pair_meshes(combo, rng), rng, n_views)
 
     def render_change(self, family, rng, n_views: int, mild: float = 0.0) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """The sphere and ``families.sphere_to(family)``, turned alike, seen as ``render_pair`` sees a pair.
@@ -207,13 +200,18 @@ class ShapeRenderer:
         turn = float(rng.uniform(0, 2 * np.pi))
         Vp, _ = attributed_shape("sphere", None, None, rng, turn=turn)
         Va, _ = sphere_to(family, rng, mild=mild, turn=turn, rounded=self.rounded)
-        plain, changed = [], []
+        return self._render_both(Vp, Va, self.sphere, rng, n_views)
+
+    def _render_both(self, Vp, Va, r: Renderer, rng, n_views: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Two shapes of one topology, Vp (n,3) and Va (n,3), each seen from the same ``n_views``
+        cameras with the same background and noise seed per view, by ``r``. Returns (Vp's views, Va's)."""
+        first, second = [], []
         with torch.no_grad():
             for cam in self.cameras(rng, n_views):
-                bg, seed = self.sphere.random_background(rng), int(rng.integers(2**31 - 2))
-                for V, out in ((Vp, plain), (Va, changed)):
-                    out.append(to_uint8(self.sphere.render(torch.tensor(V, dtype=torch.float32), cam, bg, seed=seed)))
-        return plain, changed
+                bg, seed = r.random_background(rng), int(rng.integers(2**31 - 2))
+                for V, out in ((Vp, first), (Va, second)):
+                    out.append(to_uint8(r.render(torch.tensor(V, dtype=torch.float32), cam, bg, seed=seed)))
+        return first, second
 
 
 def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="framed", rounded=ROUNDED,
@@ -258,12 +256,13 @@ def make_pairs(combo_list, n_pairs, n_views, res, spp, seed, desc, camera="frame
     return np.stack(plain), np.stack(attributed), np.array(labels)
 
 
-def make_changes(n, n_views, res, spp, seed, camera="framed", mild=0.0):
+def make_changes(n, n_views, res, spp, seed, camera="framed", mild=0.0, rounded=ROUNDED):
     """(sphere images (N,res,res,3) uint8, changed images (N,res,res,3), family index into
     ``CHANGE_FAMILIES`` (N,)) for n family changes from the sphere (``ShapeRenderer.render_change``),
-    the families in turn; ``mild``: the share blended only part of the way (``families.CHANGE_MILD``)."""
+    the families in turn; ``mild``: the share blended only part of the way (``families.CHANGE_MILD``);
+    ``rounded``: the share of flat-faced targets with rounded edges."""
     rng = np.random.default_rng(seed)
-    sr = ShapeRenderer(res, spp, camera)
+    sr = ShapeRenderer(res, spp, camera, rounded)
     plain, changed, labels = [], [], []
     for k in tqdm(np.arange(n) % len(CHANGE_FAMILIES), desc="render family changes", unit="pair"):
         p, a = sr.render_change(CHANGE_FAMILIES[k], rng, n_views, mild)
@@ -338,67 +337,74 @@ def retrieval(enc: ClipEncoder, imgs, labels, captions) -> dict:
     return out
 
 
-def _load_or_render(args, train_c) -> dict:
-    """The rendered data set, from ``--cache`` if it was made with the same settings."""
+def _cached_renders(cache: Path | None, key: dict, render) -> tuple[dict, bool]:
+    """(arrays, whether they were read from ``cache``): the npz file's arrays when it was made with
+    the same settings ``key``, else ``render()``'s (a dict of arrays), saved there when a cache is given."""
+    if cache is not None and cache.is_file():
+        with np.load(cache, allow_pickle=False) as z:
+            if json.loads(str(z["key"])) == key:
+                return {k: z[k] for k in z.files if k != "key"}, True
+    data = render()
+    if cache is not None:
+        np.savez(cache, key=json.dumps(key), **data)
+    return data, False
+
+
+def _cache_twin(args, suffix: str) -> Path | None:
+    """``--cache``'s file for one more render set (``data_pairs.npz`` beside ``data.npz``)."""
+    return Path(args.cache).with_name(Path(args.cache).stem + f"_{suffix}.npz") if args.cache else None
+
+
+def _load_or_render(args, train_c) -> tuple[dict, bool]:
+    """The rendered data set, and whether it came from ``--cache`` (made with the same settings)."""
     key = {k: getattr(args, k) for k in ("shapes", "views", "res", "spp", "held_out", "held_out_instances", "seed",
                                          "camera", "rounded", "rounded_captions", "plain_shapes", "elev_beta", "mild",
                                          "objects", "held_out_objects")}
-    cache = Path(args.cache) if args.cache else None
-    if cache is not None and cache.is_file():
-        with np.load(cache, allow_pickle=False) as z:
-            if json.loads(str(z["key"])) == key:
-                return {k: z[k] for k in z.files if k != "key"} | {"cached": True}
-    prim = [k for k, c in enumerate(train_c) if c[0] not in OBJECT_FAMILIES]
-    imgs, labels = make_images([train_c[k] for k in prim], args.shapes, args.views, args.res, args.spp, args.seed,
-                               "render train", args.camera, args.rounded, args.rounded_captions, args.plain_shapes,
-                               args.elev_beta, args.mild)
-    labels = np.asarray(prim)[labels]
-    if args.objects:
-        obj = [k for k, c in enumerate(train_c) if c[0] in OBJECT_FAMILIES]
-        oi, ol = make_images([train_c[k] for k in obj], args.objects, args.views, args.res, args.spp, args.seed + 500,
-                             "render train objects", args.camera)
-        imgs, labels = np.concatenate([imgs, oi]), np.concatenate([labels, np.asarray(obj)[ol]])
-    data = dict(imgs=imgs, labels=labels)
-    for name, (ev, lab, _) in _eval_sets(vars(args)).items():
-        data[f"ev_{name}"], data[f"lab_{name}"] = ev, lab
-    if cache is not None:
-        np.savez(cache, key=json.dumps(key), **data)
-    return data
+
+    def render():
+        prim = [k for k, c in enumerate(train_c) if c[0] not in OBJECT_FAMILIES]
+        imgs, labels = make_images([train_c[k] for k in prim], args.shapes, args.views, args.res, args.spp, args.seed,
+                                   "render train", args.camera, args.rounded, args.rounded_captions, args.plain_shapes,
+                                   args.elev_beta, args.mild)
+        labels = np.asarray(prim)[labels]
+        if args.objects:
+            obj = [k for k, c in enumerate(train_c) if c[0] in OBJECT_FAMILIES]
+            oi, ol = make_images([train_c[k] for k in obj], args.objects, args.views, args.res, args.spp,
+                                 args.seed + 500, "render train objects", args.camera)
+            imgs, labels = np.concatenate([imgs, oi]), np.concatenate([labels, np.asarray(obj)[ol]])
+        data = dict(imgs=imgs, labels=labels)
+        for name, (ev, lab, _) in _eval_sets(vars(args)).items():
+            data[f"ev_{name}"], data[f"lab_{name}"] = ev, lab
+        return data
+
+    return _cached_renders(Path(args.cache) if args.cache else None, key, render)
 
 
-def _load_or_render_pairs(args, train_c) -> dict:
-    """The paired renders (``--pairs``), from ``--cache``'s ``_pairs`` twin if made with the same settings."""
+def _load_or_render_pairs(args, train_c) -> tuple[dict, bool]:
+    """The paired renders (``--pairs``), and whether they came from ``--cache``'s ``_pairs`` twin."""
     key = {k: getattr(args, k) for k in ("pairs", "pair_mild", "pair_mild_objects", "views", "res", "spp", "held_out",
                                          "seed", "camera", "rounded", "rounded_captions", "objects", "held_out_objects")}
-    cache = Path(args.cache).with_name(Path(args.cache).stem + "_pairs.npz") if args.cache else None
-    if cache is not None and cache.is_file():
-        with np.load(cache, allow_pickle=False) as z:
-            if json.loads(str(z["key"])) == key:
-                return {k: z[k] for k in z.files if k != "key"} | {"cached": True}
-    plain, attributed, labels = make_pairs(train_c, args.pairs, args.views, args.res, args.spp, args.seed + 700,
-                                           "render pairs", args.camera, mild=args.pair_mild,
-                                           mild_objects=args.pair_mild_objects)
-    data = dict(plain=plain, attributed=attributed, labels=labels)
-    if cache is not None:
-        np.savez(cache, key=json.dumps(key), **data)
-    return data
+
+    def render():
+        plain, attributed, labels = make_pairs(train_c, args.pairs, args.views, args.res, args.spp, args.seed + 700,
+                                               "render pairs", args.camera, mild=args.pair_mild,
+                                               mild_objects=args.pair_mild_objects)
+        return dict(plain=plain, attributed=attributed, labels=labels)
+
+    return _cached_renders(_cache_twin(args, "pairs"), key, render)
 
 
-def _load_or_render_changes(args) -> dict:
-    """The family changes (``--family-changes``), from ``--cache``'s ``_changes`` twin if made with the same settings."""
+def _load_or_render_changes(args) -> tuple[dict, bool]:
+    """The family changes (``--family-changes``), and whether they came from ``--cache``'s ``_changes`` twin."""
     key = {k: getattr(args, k) for k in ("family_changes", "change_mild", "views", "res", "spp", "seed", "camera",
                                          "rounded")}
-    cache = Path(args.cache).with_name(Path(args.cache).stem + "_changes.npz") if args.cache else None
-    if cache is not None and cache.is_file():
-        with np.load(cache, allow_pickle=False) as z:
-            if json.loads(str(z["key"])) == key:
-                return {k: z[k] for k in z.files if k != "key"} | {"cached": True}
-    plain, changed, labels = make_changes(args.family_changes, args.views, args.res, args.spp, args.seed + 800,
-                                          args.camera, args.change_mild)
-    data = dict(plain=plain, attributed=changed, labels=labels)
-    if cache is not None:
-        np.savez(cache, key=json.dumps(key), **data)
-    return data
+
+    def render():
+        plain, changed, labels = make_changes(args.family_changes, args.views, args.res, args.spp, args.seed + 800,
+                                              args.camera, args.change_mild, args.rounded)
+        return dict(plain=plain, attributed=changed, labels=labels)
+
+    return _cached_renders(_cache_twin(args, "changes"), key, render)
 
 
 def direction_eval(settings: dict):
@@ -434,13 +440,13 @@ def train(args):
                                    bool(args.objects))
     train_caps, generic_of, generic_c = with_generic(train_c) if args.generic else ([c[3] for c in train_c], None, [])
     held_caps = [c[3] for c in held_c]
-    data = _load_or_render(args, train_c)
-    reused = ["shapes"] if data.pop("cached", False) else []  # renders read from --cache (bundled.md says so)
+    data, cached = _load_or_render(args, train_c)
+    reused = ["shapes"] if cached else []  # the render sets read from --cache (bundled.md says so)
     imgs, labels = data["imgs"], data["labels"]
-    pairs = _load_or_render_pairs(args, train_c) if args.pairs else None
-    if pairs is not None and pairs.pop("cached", False):
-        reused.append("pairs")
-    if pairs is not None:
+    pairs = None
+    if args.pairs:
+        pairs, cached = _load_or_render_pairs(args, train_c)
+        reused += ["pairs"] if cached else []
         pair_family = np.array([train_c[k][0] for k in pairs["labels"]])
     if args.pair_generic:  # the generic text changes, "an object" → "a tall object", and each pair's among them
         gen_plain = train_caps.index(generic_caption(None, None))
@@ -452,15 +458,13 @@ def train(args):
     if pairs is not None:
         pair_target = dir_pos[torch.as_tensor(pairs["labels"])]  # each pair's row among the text changes
     if args.family_changes:  # sphere → cube etc.: their text changes ("a sphere" → "a cube") follow the attributes'
-        first = {c[0]: k for k, c in reversed(list(enumerate(train_c))) if c[1] is None and c[2] is None}
+        first = plain_combos(train_c)
         change_rows = torch.tensor([first[f] for f in CHANGE_FAMILIES])
-        changes = _load_or_render_changes(args)
-        if changes.pop("cached", False):
-            reused.append("family changes")
+        changes, cached = _load_or_render_changes(args)
+        reused += ["family changes"] if cached else []
         n_dirs = int((plain_of >= 0).sum())
-        pairs = {"plain": np.concatenate([pairs["plain"], changes["plain"]]),
-                 "attributed": np.concatenate([pairs["attributed"], changes["attributed"]]),
-                 "labels": pairs["labels"]}
+        pairs = {"plain": np.concatenate([pairs["plain"], changes["plain"]]),  # pair_target labels them from here
+                 "attributed": np.concatenate([pairs["attributed"], changes["attributed"]])}
         pair_target = torch.cat([pair_target, n_dirs + torch.as_tensor(changes["labels"])])
         pair_family = np.concatenate([pair_family, np.full(len(changes["labels"]), "sphere")])
         if args.pair_generic:  # a family change has no generic text change
