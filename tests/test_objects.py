@@ -99,3 +99,22 @@ def test_weak_attributes_lie_between_the_plain_object_and_the_usual_strength(see
     turned = {w: attribute_mesh(V0, F, None, "twisted", np.random.default_rng(seed), turn=0.0, weak=w)
               for w in (False, True)}
     assert 20 < twist(plain, turned[True]) < twist(plain, turned[False])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_faint_attributes_lie_between_the_plain_object_and_the_mild_strength(seed):
+    """``attribute_mesh(weak=True, faint=True)`` (``--faint-pairs``): a twist inside ``FAINT``'s band
+    (9–34°, where a run starts) and below the mild one; a stretch less than the mild one."""
+    from mideform.evaluate.metrics import aspect_ratio, twist
+    from training.families import FAINT
+    from training.objects import attribute_mesh
+
+    V0, F = object_mesh("vase", np.random.default_rng(seed))
+    plain = attribute_mesh(V0, F, None, None, np.random.default_rng(seed), turn=0.0)
+    turned = {f: attribute_mesh(V0, F, None, "twisted", np.random.default_rng(seed), turn=0.0, weak=True, faint=f)
+              for f in (False, True)}
+    lo, hi = np.degrees(FAINT["twisted"])
+    assert lo - 1 < twist(plain, turned[True]) < hi + 1 < twist(plain, turned[False])
+    tall = {f: attribute_mesh(V0, F, "tall", None, np.random.default_rng(seed), turn=0.0, weak=True, faint=f)
+            for f in (False, True)}
+    assert aspect_ratio(plain) < aspect_ratio(tall[True]) < aspect_ratio(tall[False])

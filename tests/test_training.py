@@ -4,6 +4,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from mideform.guidance.encoders.clip import ClipEncoder
@@ -109,7 +110,7 @@ def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
                            "2", "--held-out", "4", "--held-out-instances", "1", "--eval-every", "0", "--batch", "6",
                            "--res", "32", "--views", "1", "--reference-meshes", str(tmp_path / "none"),
                            "--generic", "0.3", "--pair-generic", "0.5", "--direction-both", "--family-changes", "5",
-                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=1200)
+                           "--faint-pairs", "3", "--out", str(tmp_path)], capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-2000:]
     meta = json.loads((tmp_path / "bundled.json").read_text())
     assert all("direction_loss" in c for c in meta["curve"])
@@ -121,6 +122,19 @@ def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
     md = (tmp_path / "bundled.md").read_text()
     assert "**Directions**" in md and "--pairs 4" in md and "--pair-generic 0.5" in md and "generic text change" in md
     assert "--family-changes 5 --change-mild 0.5" in md and "'a sphere' → 'a cube'" in md
+    assert "--faint-pairs 3" in md and "3 more pairs had their size or deformation at a faint strength" in md
+
+
+def test_faint_pairs_leave_out_surface_detail():
+    """``make_pairs(faint=True)``: every pair a size or a deformation (surface detail has no faint
+    band), the attributed shape changed from its plain twin."""
+    from training.train_bundled import make_pairs
+
+    combos = [("box", None, None, "a cube"), ("box", None, "bumpy", "a bumpy box"),
+              ("box", None, "twisted", "a twisted box"), ("box", "tall", None, "a tall box")]
+    plain, attributed, labels = make_pairs(combos, 6, 1, 24, 1, 0, "faint", faint=True)
+    assert len(labels) == 6 and set(labels.tolist()) <= {2, 3} and {2, 3} <= set(labels.tolist())
+    assert all(np.abs(p.astype(int) - a.astype(int)).max() > 0 for p, a in zip(plain, attributed))
 
 
 def test_a_run_from_cached_renders_says_so_in_its_report(tmp_path):
@@ -168,3 +182,12 @@ def test_reproduce_replays_the_shipped_chain_in_order(tmp_path):
     refused = subprocess.run([sys.executable, str(SCRIPT.parent / "reproduce.py"), "--out", str(rp.SHIPPED.parent),
                               "--dry-run"], capture_output=True, text=True, timeout=120)
     assert refused.returncode != 0 and "shipped weights' folder" in refused.stderr
+
+
+def test_the_report_lists_the_renders_it_reused_as_english():
+    from training.train_bundled import _times
+
+    t = {"data": 189.4, "train": 532.4}
+    assert _times(t) == "189 s of rendering, 532 s of training"
+    assert "the shapes read from" in _times(t | {"renders_reused": ["shapes"]})
+    assert "the shapes, pairs and faint pairs read from" in _times(t | {"renders_reused": ["shapes", "pairs", "faint pairs"]})

@@ -16,7 +16,7 @@ import numpy as np
 from mideform.geometry.shapes import icosphere
 
 __all__ = ["FAMILIES", "SIZES", "DEFORMS", "SURFACES", "torus", "surface_height", "ROUNDNESS", "ROUNDED", "FLAT_FACED", "MILD",
-           "MILD_SURFACE", "attributed_shape", "caption"]
+           "MILD_SURFACE", "FAINT", "attributed_shape", "caption"]
 
 FAMILIES = ("box", "sphere", "cylinder", "cone", "torus", "pyramid", "capsule")
 SIZES = ("tall", "wide", "flat", "long")
@@ -96,6 +96,11 @@ def _base(family: str, P: np.ndarray, p: float = np.inf) -> np.ndarray:
 MILD = {"tall": (1.35, 2.0), "flat": (1.35, 2.0), "wide": (1.2, 1.5), "long": (2.0, 2.6),
         "tapered": (0.2, 0.55), "bent": (0.2, 0.5), "twisted": (0.6, 1.6)}
 MILD_SURFACE = (0.35, 1.0)  # amplitude factor of mild bumps, spikes and ridges
+# Faint strengths (``attributed_shape(faint=True)``, ``--faint-pairs``): just off the plain shape, where a
+# deformation run starts (a twist of 9–34°, a 10–35 % stretch), so that the image change of its first
+# steps already points at the attribute's text change. Sizes and deformations only.
+FAINT = {"tall": (1.1, 1.35), "flat": (1.1, 1.35), "wide": (1.05, 1.2), "long": (1.3, 2.0),
+         "tapered": (0.06, 0.2), "bent": (0.06, 0.2), "twisted": (0.15, 0.6)}
 
 
 def surface_height(kind: str, X: np.ndarray, d: np.ndarray, y: np.ndarray, rng: np.random.Generator,
@@ -131,14 +136,14 @@ def _surface(kind: str, V: np.ndarray, P: np.ndarray, rng: np.random.Generator, 
     return V + h[:, None] * d
 
 
-def _strength(usual: float, kind: str, rng: np.random.Generator, weak: bool) -> float:
-    """``usual`` (already drawn), or when ``weak`` a strength drawn from ``MILD[kind]`` after it, so that
-    mild=0 leaves the random stream as it was."""
-    return rng.uniform(*MILD[kind]) if weak else usual
+def _strength(usual: float, kind: str, rng: np.random.Generator, weak: dict | None) -> float:
+    """``usual`` (already drawn), or when ``weak`` (a band: ``MILD`` or ``FAINT``) a strength drawn
+    from ``weak[kind]`` after it, so that mild=0 leaves the random stream as it was."""
+    return rng.uniform(*weak[kind]) if weak else usual
 
 
-def _deform(kind: str, V: np.ndarray, rng: np.random.Generator, weak: bool = False) -> np.ndarray:
-    """Taper, bend or twist V (n,3) along y (``weak``: at a strength from ``MILD``)."""
+def _deform(kind: str, V: np.ndarray, rng: np.random.Generator, weak: dict | None = None) -> np.ndarray:
+    """Taper, bend or twist V (n,3) along y (``weak``: at a strength from that band, ``MILD`` or ``FAINT``)."""
     x, y, z = V.T.copy()
     t = (y - y.min()) / max(np.ptp(y), 1e-9)  # 0 at the bottom, 1 at the top
     if kind == "tapered":
@@ -161,7 +166,7 @@ def twist_about_y(V: np.ndarray, angle: float) -> np.ndarray:
     return np.c_[x * np.cos(a) - z * np.sin(a), y, x * np.sin(a) + z * np.cos(a)]
 
 
-def _size(kind: str, V: np.ndarray, rng: np.random.Generator, weak: bool = False) -> np.ndarray:
+def _size(kind: str, V: np.ndarray, rng: np.random.Generator, weak: dict | None = None) -> np.ndarray:
     # After normalisation and a random turn about y, stretching x or z looks the same: "wide" and
     # "long" differ by how much one horizontal axis is stretched, not by which one.
     f = {"tall": rng.uniform(2.0, 2.8), "flat": rng.uniform(2.0, 2.8), "wide": rng.uniform(1.5, 1.9),
@@ -183,20 +188,23 @@ def _turn_and_frame(V: np.ndarray, rng: np.random.Generator, turn: float | None)
 
 def attributed_shape(family: str, size: str | None = None, modifier: str | None = None,
                      rng: np.random.Generator | None = None, subdivisions: int = 4, rounded: float = ROUNDED,
-                     edges: float | None = None, mild: float = 0.0, turn: float | None = None):
+                     edges: float | None = None, mild: float = 0.0, turn: float | None = None,
+                     faint: bool = False):
     """A shape of ``family`` with an optional size (``SIZES``) and modifier (``DEFORMS`` or ``SURFACES``).
 
     Box, cylinder, cone and pyramid get rounded edges with probability ``rounded`` (or, when
     ``edges`` is given, that superellipsoid exponent: inf is sharp, 4 well rounded); then surface
     detail, the deformation, the size and a random rotation about y; normalised to bbox centre 0,
     longest side 2. With probability ``mild`` a shape with a size or modifier gets them at a mild
-    strength (``MILD``, ``MILD_SURFACE``: the band below the usual range). ``turn``: the rotation
+    strength (``MILD``, ``MILD_SURFACE``: the band below the usual range; ``faint``: its size and
+    deformation from ``FAINT`` instead, just off the plain shape). ``turn``: the rotation
     about y in radians instead of a random one (``rng`` then draws nothing for it), so that a plain
     shape and its attributed twin, drawn from copies of one ``rng``, face the same way.
     Returns (V (n,3), F (m,3)).
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     weak = mild > 0 and (size is not None or modifier is not None) and rng.random() < mild
+    band = (FAINT if faint else MILD) if weak else None
     if family == "torus":
         V, F = torus()
         P = V - np.c_[0.7 * np.cos(np.arctan2(V[:, 2], V[:, 0])), np.zeros(len(V)), 0.7 * np.sin(np.arctan2(V[:, 2], V[:, 0]))]
@@ -210,13 +218,13 @@ def attributed_shape(family: str, size: str | None = None, modifier: str | None 
     if modifier in SURFACES:
         V = _surface(modifier, V, P, rng, weak)
     elif modifier in DEFORMS:
-        V = _deform(modifier, V, rng, weak)
+        V = _deform(modifier, V, rng, band)
     elif modifier is not None:
         raise ValueError(f"unknown modifier {modifier!r}; choose from {', '.join(DEFORMS + SURFACES)}")
     if size is not None:
         if size not in SIZES:
             raise ValueError(f"unknown size {size!r}; choose from {', '.join(SIZES)}")
-        V = _size(size, V, rng, weak)
+        V = _size(size, V, rng, band)
     return _turn_and_frame(V, rng, turn), F
 
 

@@ -116,7 +116,7 @@ class ShapeRenderer:
 
     def __init__(self, res: int, spp: int, camera: str = "framed", rounded: float = ROUNDED,
                  rounded_captions: float = 0.0, elev_beta: float = REFERENCE_ELEV_BETA, mild: float = 0.0,
-                 band: str = "train", mild_objects: bool = False):
+                 band: str = "train", mild_objects: bool = False, faint: bool = False):
         self.res, self.spp = res, spp
         self.sphere = Renderer(*icosphere(4), res=res, spp=spp)
         self.torus = Renderer(*torus(), res=res, spp=spp)
@@ -128,6 +128,7 @@ class ShapeRenderer:
         self.elev_beta = elev_beta
         self.mild = mild
         self.mild_objects = mild_objects  # pairs only: objects' sizes and deformations mild too, at the same rate
+        self.faint = faint  # pairs only: the mild ones at families.FAINT's strengths instead of MILD's
 
     def edges(self, combo, rng) -> float | None:
         """Edge exponent of a plain flat-faced shape when rounded captions are on: "a rounded …"
@@ -181,11 +182,11 @@ class ShapeRenderer:
         if fam in OBJECT_FAMILIES:
             V0, F = object_mesh(fam, rng, self.band)
             weak = self.mild_objects and mod not in SURFACES and rng.random() < self.mild
-            Va = attribute_mesh(V0, F, size, mod, rng, turn=turn, weak=weak)
+            Va = attribute_mesh(V0, F, size, mod, rng, turn=turn, weak=weak, faint=self.faint)
             Vp = attribute_mesh(V0, F, None, None, rng, turn=turn)
             return Vp, Va, self._object_renderer(fam, Va, F)
         edges = _roundness(rng, self.rounded) if fam in FLAT_FACED else None  # one base shape for both
-        Va, _ = attributed_shape(fam, size, mod, rng, edges=edges, mild=self.mild, turn=turn)
+        Va, _ = attributed_shape(fam, size, mod, rng, edges=edges, mild=self.mild, turn=turn, faint=self.faint)
         Vp, _ = attributed_shape(fam, None, None, rng, edges=edges, turn=turn)
         return Vp, Va, self.torus if fam == "torus" else self.sphere
 
@@ -235,17 +236,20 @@ def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="fra
 
 
 def make_pairs(combo_list, n_pairs, n_views, res, spp, seed, desc, camera="framed", band="train", mild=0.0,
-               mild_objects=False):
+               mild_objects=False, faint=False):
     """(plain images (N,res,res,3) uint8, attributed images (N,res,res,3), caption index (N,)) for
     n_pairs shapes (each combo once when n_pairs is not larger) drawn from the combos of
     ``combo_list`` that have a size or modifier and whose family's plain combo is in the list
     (``ShapeRenderer.render_pair``; the plain caption is ``directions.plain_index``). ``mild``: the
     share of primitives whose attribute is at a mild strength (``families.MILD``): a deformation's
     first steps are small changes, and their direction is what the directional loss follows;
-    ``mild_objects``: the objects' sizes and deformations too (surface detail stays at full strength)."""
+    ``mild_objects``: the objects' sizes and deformations too (surface detail stays at full strength);
+    ``faint``: every pair, primitive or object, at ``families.FAINT``'s strengths, just off the plain
+    shape, and only combos without surface detail (which has no faint band)."""
     rng = np.random.default_rng(seed)
-    sr = ShapeRenderer(res, spp, camera, band=band, mild=mild, mild_objects=mild_objects)
-    ok = np.flatnonzero(plain_index(combo_list) >= 0)
+    sr = ShapeRenderer(res, spp, camera, band=band, mild=1.0 if faint else mild,
+                       mild_objects=mild_objects or faint, faint=faint)
+    ok = np.flatnonzero((plain_index(combo_list) >= 0) & ~np.array([faint and c[2] in SURFACES for c in combo_list]))
     picks = ok[rng.integers(len(ok), size=n_pairs)] if n_pairs > len(ok) else ok
     plain, attributed, labels = [], [], []
     for k in tqdm(picks, desc=desc, unit="pair"):
@@ -394,6 +398,19 @@ def _load_or_render_pairs(args, train_c) -> tuple[dict, bool]:
     return _cached_renders(_cache_twin(args, "pairs"), key, render)
 
 
+def _load_or_render_faint(args, train_c) -> tuple[dict, bool]:
+    """The faint pairs (``--faint-pairs``), and whether they came from ``--cache``'s ``_faint`` twin."""
+    key = {k: getattr(args, k) for k in ("faint_pairs", "views", "res", "spp", "held_out", "seed", "camera",
+                                         "rounded_captions", "objects", "held_out_objects")}
+
+    def render():
+        plain, attributed, labels = make_pairs(train_c, args.faint_pairs, args.views, args.res, args.spp,
+                                               args.seed + 900, "render faint pairs", args.camera, faint=True)
+        return dict(plain=plain, attributed=attributed, labels=labels)
+
+    return _cached_renders(_cache_twin(args, "faint"), key, render)
+
+
 def _load_or_render_changes(args) -> tuple[dict, bool]:
     """The family changes (``--family-changes``), and whether they came from ``--cache``'s ``_changes`` twin."""
     key = {k: getattr(args, k) for k in ("family_changes", "change_mild", "views", "res", "spp", "seed", "camera",
@@ -432,8 +449,8 @@ def train(args):
     torch.manual_seed(args.seed)
     if args.pair_generic and not (args.generic and args.pairs):
         raise SystemExit("--pair-generic needs --generic G > 0 and --pairs N > 0")
-    if args.family_changes and not args.pairs:
-        raise SystemExit("--family-changes needs --pairs N > 0 (they join the direction loss's pairs)")
+    if (args.family_changes or args.faint_pairs) and not args.pairs:
+        raise SystemExit("--family-changes and --faint-pairs need --pairs N > 0 (they join the direction loss's pairs)")
     torch.set_num_threads(args.threads)
     t0 = time.time()
     train_c, held_c = split_combos(args.held_out, args.seed, args.rounded_captions, args.held_out_objects,
@@ -447,6 +464,10 @@ def train(args):
     if args.pairs:
         pairs, cached = _load_or_render_pairs(args, train_c)
         reused += ["pairs"] if cached else []
+        if args.faint_pairs:  # more pairs, just off the plain shape, labelled as the pairs are
+            faint, cached = _load_or_render_faint(args, train_c)
+            reused += ["faint pairs"] if cached else []
+            pairs = {k: np.concatenate([pairs[k], faint[k]]) for k in ("plain", "attributed", "labels")}
         pair_family = np.array([train_c[k][0] for k in pairs["labels"]])
     if args.pair_generic:  # the generic text changes, "an object" → "a tall object", and each pair's among them
         gen_plain = train_caps.index(generic_caption(None, None))
@@ -636,7 +657,7 @@ def _command(settings: dict) -> str:
     for k, v in settings.items():
         if k in ("cache", "threads", "out", "report_only", "reference_meshes") or v is None or v is False \
                 or (k in ("objects", "held_out_objects", "generic", "pairs", "pair_mild", "pair_generic",
-                          "family_changes") and not v) \
+                          "family_changes", "faint_pairs") and not v) \
                 or (k == "change_mild" and not settings.get("family_changes")) \
                 or (k in ("pair_batch", "direction_weight", "direction_both") and not settings.get("pairs")):
             continue
@@ -648,8 +669,9 @@ def _times(time_s: dict) -> str:
     """'712 s of rendering, 1018 s of training' for a run's ``time_s``, naming the renders it read from
     ``--cache`` (made, and timed, by an earlier run)."""
     reused = time_s.get("renders_reused")
+    names = reused and (reused[0] if len(reused) == 1 else ", ".join(reused[:-1]) + " and " + reused[-1])
     return (f"{time_s['data']:.0f} s of rendering"
-            + (f", the {' and '.join(reused)} read from the `--cache` of an earlier run" if reused else "")
+            + (f", the {names} read from the `--cache` of an earlier run" if reused else "")
             + f", {time_s['train']:.0f} s of training")
 
 
@@ -782,6 +804,9 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
                f"cylinder, cone, pyramid or capsule ({settings['change_mild']:.0%} of them part of the way), whose "
                "text change is 'a sphere' → 'a cube' etc., the demo's own edit" if settings.get("family_changes")
                else "")
+            + (f"; {settings['faint_pairs']} more pairs had their size or deformation at a faint strength, just off "
+               "the plain shape (a 9–34° twist, a 10–35 % stretch: `families.FAINT`), where a run starts"
+               if settings.get("faint_pairs") else "")
             + f"). On {ds['n_pairs']} new pairs, one per "
             f"training caption with a size or modifier, among {ds['n_directions']} text changes: R@1 "
             f"{ds['change_to_text_change_R@1']:.3f}, R@5 {ds['change_to_text_change_R@5']:.3f}, mean cosine to "
@@ -906,6 +931,9 @@ def main():
                         "'a sphere' → 'a cube' etc. (needs --pairs; 0: off)")
     p.add_argument("--change-mild", type=float, default=0.5, metavar="M",
                    help="share of the family changes blended only part of the way (families.CHANGE_MILD)")
+    p.add_argument("--faint-pairs", type=int, default=0, metavar="N",
+                   help="N more pairs at families.FAINT's strengths (a 9–34° twist, a 10–35%% stretch: a run's "
+                        "first steps), primitives and objects, sizes and deformations; they join --pairs")
     p.add_argument("--pair-batch", type=int, default=16, help="pairs per step")
     p.add_argument("--direction-weight", type=float, default=1.0, help="weight of the direction loss")
     p.add_argument("--direction-both", action="store_true",
