@@ -136,25 +136,31 @@ def _surface(kind: str, V: np.ndarray, P: np.ndarray, rng: np.random.Generator, 
     return V + h[:, None] * d
 
 
-def _strength(usual: float, kind: str, rng: np.random.Generator, weak: dict | None) -> float:
-    """``usual`` (already drawn), or when ``weak`` (a band: ``MILD`` or ``FAINT``) a strength drawn
-    from ``weak[kind]`` after it, so that mild=0 leaves the random stream as it was."""
-    return rng.uniform(*weak[kind]) if weak else usual
+def strength_band(weak: bool, faint: bool = False) -> dict | None:
+    """The strengths a size or deformation is drawn from: None (the usual ranges) unless ``weak``,
+    then ``MILD``, or ``FAINT`` when ``faint``."""
+    return (FAINT if faint else MILD) if weak else None
 
 
-def _deform(kind: str, V: np.ndarray, rng: np.random.Generator, weak: dict | None = None) -> np.ndarray:
-    """Taper, bend or twist V (n,3) along y (``weak``: at a strength from that band, ``MILD`` or ``FAINT``)."""
+def _strength(usual: float, kind: str, rng: np.random.Generator, strengths: dict | None) -> float:
+    """``usual`` (already drawn), or when ``strengths`` (``MILD`` or ``FAINT``) is given a strength
+    drawn from ``strengths[kind]`` after it, so that mild=0 leaves the random stream as it was."""
+    return rng.uniform(*strengths[kind]) if strengths else usual
+
+
+def _deform(kind: str, V: np.ndarray, rng: np.random.Generator, strengths: dict | None = None) -> np.ndarray:
+    """Taper, bend or twist V (n,3) along y (``strengths``: ``strength_band``'s, None for the usual)."""
     x, y, z = V.T.copy()
     t = (y - y.min()) / max(np.ptp(y), 1e-9)  # 0 at the bottom, 1 at the top
     if kind == "tapered":
-        s = 1 - _strength(rng.uniform(0.55, 0.8), kind, rng, weak) * t
+        s = 1 - _strength(rng.uniform(0.55, 0.8), kind, rng, strengths) * t
         return np.c_[x * s, y, z * s]
     if kind == "bent":
         f, sign = rng.uniform(0.5, 0.8), rng.choice([-1, 1])
-        k = _strength(f, kind, rng, weak) * sign
+        k = _strength(f, kind, rng, strengths) * sign
         return np.c_[x + k * (y - y.min()) ** 2 * 0.6, y, z]
     if kind == "twisted":
-        return twist_about_y(V, _strength(rng.uniform(1.6, 2.6), kind, rng, weak))
+        return twist_about_y(V, _strength(rng.uniform(1.6, 2.6), kind, rng, strengths))
     raise ValueError(f"unknown deformation {kind!r}")
 
 
@@ -166,22 +172,27 @@ def twist_about_y(V: np.ndarray, angle: float) -> np.ndarray:
     return np.c_[x * np.cos(a) - z * np.sin(a), y, x * np.sin(a) + z * np.cos(a)]
 
 
-def _size(kind: str, V: np.ndarray, rng: np.random.Generator, weak: dict | None = None) -> np.ndarray:
+def _size(kind: str, V: np.ndarray, rng: np.random.Generator, strengths: dict | None = None) -> np.ndarray:
     # After normalisation and a random turn about y, stretching x or z looks the same: "wide" and
     # "long" differ by how much one horizontal axis is stretched, not by which one.
     f = {"tall": rng.uniform(2.0, 2.8), "flat": rng.uniform(2.0, 2.8), "wide": rng.uniform(1.5, 1.9),
          "long": rng.uniform(2.6, 3.4)}[kind]
-    f = _strength(f, kind, rng, weak)
+    f = _strength(f, kind, rng, strengths)
     scale = {"tall": [1, f, 1], "wide": [f, 1, 1], "flat": [1, 1 / f, 1], "long": [f, 1, 1]}[kind]
     return V * scale
 
 
-def _turn_and_frame(V: np.ndarray, rng: np.random.Generator, turn: float | None) -> np.ndarray:
-    """V (n,3) turned about y by ``turn`` radians (or a random turn drawn from ``rng``), then
-    centred on its bounding box with its longest side 2. Returns V (n,3)."""
+def turn_about_y(V: np.ndarray, rng: np.random.Generator, turn: float | None) -> np.ndarray:
+    """V (n,3) turned about y by ``turn`` radians, or by a random turn drawn from ``rng``. Returns V (n,3)."""
     a = rng.uniform(0, 2 * np.pi) if turn is None else turn
     R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
-    V = V @ R.T
+    return V @ R.T
+
+
+def _turn_and_frame(V: np.ndarray, rng: np.random.Generator, turn: float | None) -> np.ndarray:
+    """V (n,3) turned about y (``turn_about_y``), then centred on its bounding box with its longest
+    side 2. Returns V (n,3)."""
+    V = turn_about_y(V, rng, turn)
     lo, hi = V.min(0), V.max(0)
     return (V - (lo + hi) / 2) * (2 / (hi - lo).max())
 
@@ -204,7 +215,7 @@ def attributed_shape(family: str, size: str | None = None, modifier: str | None 
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     weak = mild > 0 and (size is not None or modifier is not None) and rng.random() < mild
-    band = (FAINT if faint else MILD) if weak else None
+    strengths = strength_band(weak, faint)
     if family == "torus":
         V, F = torus()
         P = V - np.c_[0.7 * np.cos(np.arctan2(V[:, 2], V[:, 0])), np.zeros(len(V)), 0.7 * np.sin(np.arctan2(V[:, 2], V[:, 0]))]
@@ -218,13 +229,13 @@ def attributed_shape(family: str, size: str | None = None, modifier: str | None 
     if modifier in SURFACES:
         V = _surface(modifier, V, P, rng, weak)
     elif modifier in DEFORMS:
-        V = _deform(modifier, V, rng, band)
+        V = _deform(modifier, V, rng, strengths)
     elif modifier is not None:
         raise ValueError(f"unknown modifier {modifier!r}; choose from {', '.join(DEFORMS + SURFACES)}")
     if size is not None:
         if size not in SIZES:
             raise ValueError(f"unknown size {size!r}; choose from {', '.join(SIZES)}")
-        V = _size(size, V, rng, band)
+        V = _size(size, V, rng, strengths)
     return _turn_and_frame(V, rng, turn), F
 
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from mideform.geometry.normalization import normalize
 from mideform.geometry.shapes import icosphere
-from training.families import DEFORMS, FAINT, MILD, SIZES, SURFACES, _deform, _size, surface_height
+from training.families import DEFORMS, SIZES, SURFACES, _deform, _size, strength_band, surface_height, turn_about_y
 
 __all__ = ["OBJECTS", "SPOT", "SPOT_PATH", "object_mesh", "attributed_object", "object_surface", "attribute_mesh", "BANDS"]
 
@@ -277,21 +277,19 @@ def attribute_mesh(V: np.ndarray, F: np.ndarray, size: str | None = None, modifi
     ``weak``: the size and deformation at a mild strength (``families.MILD``, or ``families.FAINT``
     when ``faint``). Returns V (n,3)."""
     rng = rng if rng is not None else np.random.default_rng(0)
-    band = (FAINT if faint else MILD) if weak else None
+    strengths = strength_band(weak, faint)
     V = normalize(V)[0]
     if modifier in SURFACES:
         V = object_surface(modifier, V, F, rng)
     elif modifier in DEFORMS:
-        V = _deform(modifier, V, rng, band)
+        V = _deform(modifier, V, rng, strengths)
     elif modifier is not None:
         raise ValueError(f"unknown modifier {modifier!r}; choose from {', '.join(DEFORMS + SURFACES)}")
     if size is not None:
         if size not in SIZES:
             raise ValueError(f"unknown size {size!r}; choose from {', '.join(SIZES)}")
-        V = _size(size, V, rng, band)
-    a = rng.uniform(0, 2 * np.pi) if turn is None else turn
-    R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
-    return normalize(V @ R.T)[0]
+        V = _size(size, V, rng, strengths)
+    return normalize(turn_about_y(V, rng, turn))[0]
 
 
 def attributed_object(family: str, size: str | None = None, modifier: str | None = None,
