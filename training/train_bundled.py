@@ -301,11 +301,15 @@ def with_generic(train_c):
     return caps, torch.tensor([index[generic_caption(c[1], c[2])] for c in train_c]), gen_combos
 
 
-def augment(x: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
+def augment(x: torch.Tensor, rng: np.random.Generator, keep_hand=None) -> torch.Tensor:
     """Per image: a random square crop of 85–100 % of the side (resized back) and a mirror flip.
 
-    Square, so the aspect ratios that "tall", "flat", "long" describe are kept; mirroring is
-    safe because no caption has handedness. x (b,3,S,S) in [0,1] -> same shape.
+    Square, so the aspect ratios that "tall", "flat", "long" describe are kept. No caption names a
+    handedness, but every training twist turns one way, and its mirror image is the other hand's
+    twist: ``keep_hand`` (b,) bool marks images that are never flipped (``--chiral-twists``), so
+    that "twisted" may prefer one hand (a score even in the twist has no slope at 0°, where a run
+    starts; a 200-step trial did not make it prefer one: objects_directions.md, stage 8). The
+    flip is drawn for every image either way (the same random stream). x (b,3,S,S) in [0,1] -> same shape.
     """
     b, _, S, _ = x.shape
     out = torch.empty_like(x)
@@ -314,7 +318,8 @@ def augment(x: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
         y0, x0 = rng.integers(0, S - c + 1, size=2)
         crop = x[i:i + 1, :, y0:y0 + c, x0:x0 + c]
         crop = F.interpolate(crop, size=(S, S), mode="bilinear", align_corners=False) if c != S else crop
-        out[i] = crop[0].flip(-1) if rng.random() < 0.5 else crop[0]
+        flip = rng.random() < 0.5 and not (keep_hand is not None and keep_hand[i])
+        out[i] = crop[0].flip(-1) if flip else crop[0]
     return out
 
 
@@ -512,12 +517,14 @@ def train(args):
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda t: min(1.0, (t + 1) / warm) * 0.5 * (1 + np.cos(np.pi * min(1.0, t / args.steps))))
     rng = np.random.default_rng(args.seed)
+    # images whose caption says "twisted" keep their hand (augment); labels index train_c
+    twisted = np.array([c[2] == "twisted" for c in train_c]) if args.chiral_twists else None
     curve = []
     bar = tqdm(range(args.steps), desc="train", unit="step")
     t1 = time.time()
     for step in bar:
         idx = rng.integers(len(imgs), size=args.batch)
-        x = augment(to_batch(imgs[idx]), rng)
+        x = augment(to_batch(imgs[idx]), rng, twisted[labels[idx]] if twisted is not None else None)
         y = torch.as_tensor(labels[idx])
         if pairs is not None:  # one forward pass, so that the stem's batch statistics see all of it
             pi = (pair_batch(pair_family, args.pair_batch, rng) if args.direction_both
@@ -934,6 +941,9 @@ def main():
     p.add_argument("--faint-pairs", type=int, default=0, metavar="N",
                    help="N more pairs at families.FAINT's strengths (a 9–34° twist, a 10–35%% stretch: a run's "
                         "first steps), primitives and objects, sizes and deformations; they join --pairs")
+    p.add_argument("--chiral-twists", action="store_true",
+                   help="never mirror a twisted shape's image (its mirror is the other hand's twist), so that "
+                        "'twisted' can prefer the hand every training twist has")
     p.add_argument("--pair-batch", type=int, default=16, help="pairs per step")
     p.add_argument("--direction-weight", type=float, default=1.0, help="weight of the direction loss")
     p.add_argument("--direction-both", action="store_true",
