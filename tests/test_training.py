@@ -194,19 +194,14 @@ def test_the_report_lists_the_renders_it_reused_as_english():
 
 
 def test_chiral_twists_keep_the_hand_of_marked_images_on_the_same_random_stream():
-    import importlib.util
+    from training.train_bundled import augment
 
-    spec = importlib.util.spec_from_file_location("train_bundled", SCRIPT)
-    tb = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tb)
-    augment = tb.augment
     x = torch.rand(16, 3, 24, 24)
     free = augment(x, np.random.default_rng(3))
     keep = np.arange(16) % 2 == 0  # every other image keeps its hand
     kept = augment(x, np.random.default_rng(3), keep)
-    flipped = [i for i in range(16) if not torch.allclose(free[i], kept[i])]
-    assert flipped and all(keep[i] for i in flipped)  # only the marked images differ, where the flip was drawn
+    differ = [i for i in range(16) if not torch.allclose(free[i], kept[i])]
+    assert differ and all(keep[i] for i in differ)  # only the marked images differ, where the flip was drawn
     # a kept image is its crop unflipped: mirroring the free run's copy gives it back
-    assert all(torch.allclose(free[i].flip(-1), kept[i]) for i in flipped)
-    unmarked = ~keep
-    assert all(torch.allclose(free[i], kept[i]) for i in np.flatnonzero(unmarked))
+    assert all(torch.allclose(free[i].flip(-1), kept[i]) for i in differ)
+    assert all(torch.allclose(free[i], kept[i]) for i in np.flatnonzero(~keep))
