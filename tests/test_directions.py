@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import torch
 
-from training.directions import direction_loss, direction_retrieval, plain_index, text_directions
+from training.directions import direction_loss, direction_retrieval, hand_loss, plain_index, text_directions
 from training.families import caption
 
 
@@ -34,6 +34,16 @@ def test_retrieval_ranks_an_image_change_by_its_direction_not_its_length():
     near = direction_loss(torch.tensor([[1.0, 0.0], [0.6, 0.8], [0.0, 1.0]]), dirs, torch.tensor([0, 2, 1]),
                           torch.tensor(10.0))
     assert near < far
+
+
+def test_hand_loss_is_lowest_when_a_mirrored_change_points_against_its_own_direction():
+    dirs = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    targets = torch.tensor([0, 1])
+    against = hand_loss(torch.tensor([[-3.0, 0.0], [0.0, -0.5]]), dirs, targets)
+    along = hand_loss(torch.tensor([[3.0, 0.0], [0.0, 0.5]]), dirs, targets)
+    across = hand_loss(torch.tensor([[0.0, 2.0], [2.0, 0.0]]), dirs, targets)  # each along the other's direction
+    assert against.item() == pytest.approx(-1.0) and along.item() == pytest.approx(1.0)
+    assert across.item() == pytest.approx(0.0, abs=1e-6)
 
 
 @pytest.mark.parametrize("family", ["box", "torus", "chair", "cow"])

@@ -5,6 +5,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from mideform.guidance.encoders.clip import ClipEncoder
@@ -110,7 +111,8 @@ def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
                            "2", "--held-out", "4", "--held-out-instances", "1", "--eval-every", "0", "--batch", "6",
                            "--res", "32", "--views", "1", "--reference-meshes", str(tmp_path / "none"),
                            "--generic", "0.3", "--pair-generic", "0.5", "--direction-both", "--family-changes", "5",
-                           "--faint-pairs", "3", "--out", str(tmp_path)], capture_output=True, text=True, timeout=1200)
+                           "--faint-pairs", "3", "--faint-only", "twisted", "--hand-weight", "0.5", "--chiral-twists",
+                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-2000:]
     meta = json.loads((tmp_path / "bundled.json").read_text())
     assert all("direction_loss" in c for c in meta["curve"])
@@ -123,6 +125,8 @@ def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
     assert "**Directions**" in md and "--pairs 4" in md and "--pair-generic 0.5" in md and "generic text change" in md
     assert "--family-changes 5 --change-mild 0.5" in md and "'a sphere' → 'a cube'" in md
     assert "--faint-pairs 3" in md and "3 more pairs had their size or deformation at a faint strength" in md
+    assert "--faint-only twisted" in md and "(only twisted)" in md and "--hand-weight 0.5" in md
+    assert all("hand_loss" in c for c in meta["curve"]) and "`directions.hand_loss`, weight 0.5" in md
 
 
 def test_faint_pairs_leave_out_surface_detail():
@@ -135,6 +139,17 @@ def test_faint_pairs_leave_out_surface_detail():
     plain, attributed, labels = make_pairs(combos, 6, 1, 24, 1, 0, "faint", faint=True)
     assert len(labels) == 6 and set(labels.tolist()) <= {2, 3} and {2, 3} <= set(labels.tolist())
     assert all(np.abs(p.astype(int) - a.astype(int)).max() > 0 for p, a in zip(plain, attributed))
+
+
+def test_faint_only_draws_pairs_of_the_named_modifiers():
+    from training.train_bundled import make_pairs
+
+    combos = [("box", None, None, "a cube"), ("box", "tall", None, "a tall box"),
+              ("box", None, "twisted", "a twisted box"), ("box", None, "bent", "a bent box")]
+    _, _, labels = make_pairs(combos, 4, 1, 16, 1, 0, "faint", faint=True, only=("twisted",))
+    assert labels.tolist() == [2] * 4
+    with pytest.raises(SystemExit, match="no training caption has a modifier among flat"):
+        make_pairs(combos, 2, 1, 16, 1, 0, "faint", faint=True, only=("flat",))
 
 
 def test_a_run_from_cached_renders_says_so_in_its_report(tmp_path):

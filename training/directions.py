@@ -74,6 +74,18 @@ def direction_loss(image_change: torch.Tensor, directions: torch.Tensor, targets
     return 0.5 * (i2t + t2i)
 
 
+def hand_loss(mirrored_change: torch.Tensor, directions: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """Mean cosine of mirrored image changes (P,d) to their own unit text changes (rows ``targets``
+    (P,) of ``directions`` (k,d)); minimised, it points them against it.
+
+    A twist's mirror image is the other hand's twist. A model that scores both hands alike (its
+    training mirrors half the images) has a cosine even in the twist angle, so at 0°, where every
+    run starts, a twist has no slope and the directional loss no consistent pull. Asking the
+    mirrored pair's change to point the other way makes the image change linear in the signed
+    angle: "twisted" then means the hand every training twist has."""
+    return direction_logits(mirrored_change, directions)[torch.arange(len(targets)), targets].mean()
+
+
 def pair_batch(families: np.ndarray, size: int, rng: np.random.Generator) -> np.ndarray:
     """(size,) indices of pairs: half drawn at random, and for each a second pair of the same family
     (``families`` (N,): each pair's family), so that every batch holds changes of one shape that its

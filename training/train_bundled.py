@@ -51,7 +51,7 @@ from mideform.render.renderer import Renderer
 from mideform.geometry.shapes import icosphere
 from training.families import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
                                CHANGE_FAMILIES, _roundness, attributed_shape, caption, sphere_to, torus)
-from training.directions import (direction_logits, direction_loss, direction_retrieval, pair_batch, plain_combos,
+from training.directions import (direction_logits, direction_loss, direction_retrieval, hand_loss, pair_batch, plain_combos,
                                  plain_index, text_directions)
 from training.objects import OBJECTS, SPOT, attribute_mesh, attributed_object, object_mesh
 
@@ -236,7 +236,7 @@ def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="fra
 
 
 def make_pairs(combo_list, n_pairs, n_views, res, spp, seed, desc, camera="framed", band="train", mild=0.0,
-               mild_objects=False, faint=False):
+               mild_objects=False, faint=False, only=None):
     """(plain images (N,res,res,3) uint8, attributed images (N,res,res,3), caption index (N,)) for
     n_pairs shapes (each combo once when n_pairs is not larger) drawn from the combos of
     ``combo_list`` that have a size or modifier and whose family's plain combo is in the list
@@ -245,11 +245,15 @@ def make_pairs(combo_list, n_pairs, n_views, res, spp, seed, desc, camera="frame
     first steps are small changes, and their direction is what the directional loss follows;
     ``mild_objects``: the objects' sizes and deformations too (surface detail stays at full strength);
     ``faint``: every pair, primitive or object, at ``families.FAINT``'s strengths, just off the plain
-    shape, and only combos without surface detail (which has no faint band)."""
+    shape, and only combos without surface detail (which has no faint band); ``only``: the
+    modifiers (e.g. ``("twisted",)``) whose combos alone are drawn (None: all)."""
     rng = np.random.default_rng(seed)
     sr = ShapeRenderer(res, spp, camera, band=band, mild=1.0 if faint else mild,
                        mild_objects=mild_objects or faint, faint=faint)
-    ok = np.flatnonzero((plain_index(combo_list) >= 0) & ~np.array([faint and c[2] in SURFACES for c in combo_list]))
+    ok = np.flatnonzero((plain_index(combo_list) >= 0) & ~np.array([faint and c[2] in SURFACES for c in combo_list])
+                        & np.array([only is None or c[2] in only for c in combo_list]))
+    if not len(ok):
+        raise SystemExit(f"no training caption has a modifier among {', '.join(only)} to make pairs of")
     picks = ok[rng.integers(len(ok), size=n_pairs)] if n_pairs > len(ok) else ok
     plain, attributed, labels = [], [], []
     for k in tqdm(picks, desc=desc, unit="pair"):
@@ -407,10 +411,13 @@ def _load_or_render_faint(args, train_c) -> tuple[dict, bool]:
     """The faint pairs (``--faint-pairs``), and whether they came from ``--cache``'s ``_faint`` twin."""
     key = {k: getattr(args, k) for k in ("faint_pairs", "views", "res", "spp", "held_out", "seed", "camera",
                                          "rounded_captions", "objects", "held_out_objects")}
+    if args.faint_only:  # a key without it stays that of the caches made before the flag
+        key["faint_only"] = sorted(args.faint_only)
 
     def render():
         plain, attributed, labels = make_pairs(train_c, args.faint_pairs, args.views, args.res, args.spp,
-                                               args.seed + 900, "render faint pairs", args.camera, faint=True)
+                                               args.seed + 900, "render faint pairs", args.camera, faint=True,
+                                               only=args.faint_only)
         return dict(plain=plain, attributed=attributed, labels=labels)
 
     return _cached_renders(_cache_twin(args, "faint"), key, render)
@@ -454,8 +461,9 @@ def train(args):
     torch.manual_seed(args.seed)
     if args.pair_generic and not (args.generic and args.pairs):
         raise SystemExit("--pair-generic needs --generic G > 0 and --pairs N > 0")
-    if (args.family_changes or args.faint_pairs) and not args.pairs:
-        raise SystemExit("--family-changes and --faint-pairs need --pairs N > 0 (they join the direction loss's pairs)")
+    if (args.family_changes or args.faint_pairs or args.hand_weight) and not args.pairs:
+        raise SystemExit("--family-changes, --faint-pairs and --hand-weight need --pairs N > 0 "
+                         "(they join the direction loss's pairs)")
     torch.set_num_threads(args.threads)
     t0 = time.time()
     train_c, held_c = split_combos(args.held_out, args.seed, args.rounded_captions, args.held_out_objects,
@@ -474,6 +482,10 @@ def train(args):
             reused += ["faint pairs"] if cached else []
             pairs = {k: np.concatenate([pairs[k], faint[k]]) for k in ("plain", "attributed", "labels")}
         pair_family = np.array([train_c[k][0] for k in pairs["labels"]])
+        # the twisted pairs, whose mirror images are the other hand's twist (directions.hand_loss)
+        hand_pairs = np.flatnonzero([train_c[k][2] == "twisted" for k in pairs["labels"]])
+        if args.hand_weight and not len(hand_pairs):
+            raise SystemExit("--hand-weight needs twisted pairs: none of the pairs has a twisted caption")
     if args.pair_generic:  # the generic text changes, "an object" → "a tall object", and each pair's among them
         gen_plain = train_caps.index(generic_caption(None, None))
         gen_rows = sorted(set(generic_of.tolist()) - {gen_plain})
@@ -530,6 +542,9 @@ def train(args):
             pi = (pair_batch(pair_family, args.pair_batch, rng) if args.direction_both
                   else rng.integers(len(pair_target), size=args.pair_batch))
             x = torch.cat([x, to_batch(pairs["plain"][pi]), to_batch(pairs["attributed"][pi])])
+            if args.hand_weight:  # twisted pairs mirrored: the other hand's twist (directions.hand_loss)
+                hi = hand_pairs[rng.integers(len(hand_pairs), size=max(1, args.pair_batch // 2))]
+                x = torch.cat([x, to_batch(pairs["plain"][hi]).flip(-1), to_batch(pairs["attributed"][hi]).flip(-1)])
         img_raw = model.encode_image(enc.preprocess(x))
         img = F.normalize(img_raw[:len(y)], dim=-1)
         txt_raw = model.encode_text(tokens)
@@ -552,12 +567,18 @@ def train(args):
                         for k, h in enumerate(heads)) / len(heads)
         loss = 0.5 * (loss_i2t + loss_t2i) + args.attr_weight * loss_attr
         if pairs is not None:  # the image change of each pair retrieves its text change (directions.py)
-            change = img_raw[len(y) + args.pair_batch:] - img_raw[len(y):len(y) + args.pair_batch]
+            n0, P = len(y), args.pair_batch
+            change = img_raw[n0 + P:n0 + 2 * P] - img_raw[n0:n0 + P]
             _, dirs = text_directions(txt_raw[:len(train_c)], plain_of)
             if args.family_changes:
                 dirs = torch.cat([dirs, F.normalize(txt_raw[change_rows] - txt_raw[first["sphere"]], dim=-1)])
             loss_dir = direction_loss(change, dirs, pair_target[pi], dir_scale.exp(), both=args.direction_both)
             loss = loss + args.direction_weight * loss_dir
+            if args.hand_weight:
+                H = len(hi)
+                mirrored = img_raw[n0 + 2 * P + H:] - img_raw[n0 + 2 * P:n0 + 2 * P + H]
+                loss_hand = hand_loss(mirrored, dirs, pair_target[hi])
+                loss = loss + args.hand_weight * loss_hand
             if args.pair_generic and bool((gen_target[pi] >= 0).any()):  # the same change retrieves its generic one too
                 gdirs = F.normalize(txt_raw[gen_rows] - txt_raw[gen_plain], dim=-1)
                 loss_gen = F.cross_entropy(dir_scale.exp() * direction_logits(change, gdirs), gen_target[pi])
@@ -573,6 +594,8 @@ def train(args):
                           "lr": sched.get_last_lr()[0], "time_s": round(time.time() - t1, 1)})
             if pairs is not None:
                 curve[-1]["direction_loss"] = round(float(loss_dir.detach()), 4)
+            if args.hand_weight:
+                curve[-1]["hand_loss"] = round(float(loss_hand.detach()), 4)
             bar.set_postfix(loss=f"{float(loss.detach()):.3f}", acc=f"{acc:.2f}")
         if args.eval_every and (step + 1) % args.eval_every == 0:
             model.eval()
@@ -664,11 +687,13 @@ def _command(settings: dict) -> str:
     for k, v in settings.items():
         if k in ("cache", "threads", "out", "report_only", "reference_meshes") or v is None or v is False \
                 or (k in ("objects", "held_out_objects", "generic", "pairs", "pair_mild", "pair_generic",
-                          "family_changes", "faint_pairs") and not v) \
+                          "family_changes", "faint_pairs", "hand_weight") and not v) \
                 or (k == "change_mild" and not settings.get("family_changes")) \
                 or (k in ("pair_batch", "direction_weight", "direction_both") and not settings.get("pairs")):
             continue
-        flags.append(f"--{k.replace('_', '-')}" + ("" if v is True else f" {v!r}" if isinstance(v, float) else f" {v}"))
+        value = (" " + " ".join(map(str, v)) if isinstance(v, (list, tuple)) else "" if v is True
+                 else f" {v!r}" if isinstance(v, float) else f" {v}")
+        flags.append(f"--{k.replace('_', '-')}" + value)
     return "python training/train_bundled.py " + " ".join(flags)
 
 
@@ -813,7 +838,12 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
                else "")
             + (f"; {settings['faint_pairs']} more pairs had their size or deformation at a faint strength, just off "
                "the plain shape (a 9–34° twist, a 10–35 % stretch: `families.FAINT`), where a run starts"
+               + (f" (only {', '.join(settings['faint_only'])})" if settings.get("faint_only") else "")
                if settings.get("faint_pairs") else "")
+            + (f"; each step's twisted pairs were also seen mirrored, the other hand's twist, whose image change "
+               f"was pointed against the twist's text change (`directions.hand_loss`, weight "
+               f"{settings['hand_weight']:g}), so that a twist has a slope at 0°"
+               if settings.get("hand_weight") else "")
             + f"). On {ds['n_pairs']} new pairs, one per "
             f"training caption with a size or modifier, among {ds['n_directions']} text changes: R@1 "
             f"{ds['change_to_text_change_R@1']:.3f}, R@5 {ds['change_to_text_change_R@5']:.3f}, mean cosine to "
@@ -944,6 +974,12 @@ def main():
     p.add_argument("--chiral-twists", action="store_true",
                    help="never mirror a twisted shape's image (its mirror is the other hand's twist), so that "
                         "'twisted' can prefer the hand every training twist has")
+    p.add_argument("--faint-only", nargs="+", choices=SIZES + DEFORMS, metavar="MODIFIER",
+                   help="the faint pairs only of these sizes or deformations (e.g. twisted; default: all)")
+    p.add_argument("--hand-weight", type=float, default=0.0, metavar="W",
+                   help="weight of a loss that points each mirrored twisted pair's image change against its text "
+                        "change (directions.hand_loss: 'twisted' gets a hand, so that a run's twist has a slope "
+                        "at 0°; needs --pairs; 0: off)")
     p.add_argument("--pair-batch", type=int, default=16, help="pairs per step")
     p.add_argument("--direction-weight", type=float, default=1.0, help="weight of the direction loss")
     p.add_argument("--direction-both", action="store_true",
