@@ -1,7 +1,7 @@
 """Which way do the demo's two CLIP terms pull a shape for "a tall X"? A static probe.
 
     python benchmarks/direction_probe.py [--weights A.safetensors B.safetensors …] [--views 12]
-        [--mesh PATH --noun vase]
+        [--mesh PATH --noun vase] [--twists -15 0 15 --stretches] [--seeds 1 2 3]
 
 The unit sphere (or ``--mesh``, normalised as a run normalises it, y up) stretched along y by s
 (s < 1 flatter, s > 1 taller), and twisted about y by a degrees from bottom to top, is rendered from
@@ -48,14 +48,16 @@ def embed(enc, renderer, V: np.ndarray, cams, seed: int) -> torch.Tensor:
         return enc.encode_image(linear_to_srgb(torch.stack(imgs).permute(0, 3, 1, 2)))
 
 
-def probe(enc, views: int, res: int, P: np.ndarray, F0: np.ndarray, noun: str, seed: int = 1) -> list[dict]:
-    """One row per deformation of P (n,3), F0 (m,3): the cosine and directional scores of each prompt."""
+def probe(enc, views: int, res: int, P: np.ndarray, F0: np.ndarray, noun: str, seed: int = 1,
+          stretch=STRETCH, twist=TWIST) -> list[dict]:
+    """One row per deformation of P (n,3), F0 (m,3): the cosine and directional scores of each prompt.
+    ``twist``: signed degrees (a negative twist is the other hand's; 0 is the plain shape)."""
     base = f"{'an' if noun[0] in 'aeiou' else 'a'} {noun}"
     prompts = tuple(f"a {a} {noun}" for a in ("tall", "flat", "twisted")) + (("a cube",) if noun == "sphere" else ())
     renderer = Renderer(P, F0, res=res, spp=4)
     text = {p: enc.encode_text([p])[0] for p in prompts + (base,)}
     rows = []
-    shapes = [(f"×{s:g}", P * [1.0, s, 1.0]) for s in STRETCH] + [(f"{a}°", twist_about_y(P, np.radians(a))) for a in TWIST]
+    shapes = [(f"×{s:g}", P * [1.0, s, 1.0]) for s in stretch] + [(f"{a:g}°", twist_about_y(P, np.radians(a))) for a in twist]
     if noun == "sphere":
         on_cube = _base("box", P / np.linalg.norm(P, axis=1, keepdims=True))  # each point pushed out onto the cube
         shapes += [(f"cube {t:.0%}", (1 - t) * P + t * on_cube) for t in CUBE]
@@ -78,6 +80,10 @@ def main():
     p.add_argument("--res", type=int, default=128)
     p.add_argument("--mesh", help="a mesh (y up) instead of the sphere")
     p.add_argument("--noun", default="sphere", help="the noun of the prompts: 'a tall NOUN' from 'a/an NOUN'")
+    p.add_argument("--twists", nargs="*", type=float, default=TWIST,
+                   help="twists in degrees, signed (the other hand's below 0; 0: the plain shape; none: no rows)")
+    p.add_argument("--stretches", nargs="*", type=float, default=STRETCH, help="stretches along y (none: no rows)")
+    p.add_argument("--seeds", nargs="+", type=int, default=[1], help="camera seeds; the table is their mean")
     a = p.parse_args()
     if a.mesh:
         m = load_mesh(a.mesh)
@@ -90,11 +96,14 @@ def main():
     shipped = specs.BUNDLED_WEIGHTS
     for w in a.weights:
         specs.BUNDLED_WEIGHTS = w or shipped  # bundled_encoder() reads the config beside the weights
-        rows = probe(load_encoder("bundled"), a.views, a.res, P, F0, a.noun)
+        enc = load_encoder("bundled")
+        runs = [probe(enc, a.views, a.res, P, F0, a.noun, s, a.stretches, a.twists) for s in a.seeds]
+        rows = [{k: v if k == "deformation" else float(np.mean([r[i][k] for r in runs])) for k, v in row.items()}
+                for i, row in enumerate(runs[0])]
         print(f"\n{Path(w).resolve() if w else 'shipped weights'}: {a.mesh or 'sphere'}\n")
         print("| " + " | ".join(rows[0]) + " |\n|" + "---|" * len(rows[0]))
         for r in rows:
-            print("| " + " | ".join(f"{v:.3f}" if k != "deformation" else v for k, v in r.items()) + " |")
+            print("| " + " | ".join(f"{v:.4f}" if k != "deformation" else v for k, v in r.items()) + " |")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,38 @@
+"""``benchmarks/direction_probe.py``: signed twists, and the table as the mean over camera seeds."""
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "direction_probe.py"
+
+
+@pytest.fixture(scope="module")
+def direction_probe():
+    spec = importlib.util.spec_from_file_location("direction_probe", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_table_is_the_mean_of_its_camera_seeds_with_signed_twists(direction_probe):
+    from mideform.geometry.shapes import icosphere
+    from mideform.guidance.encoders import load_encoder
+
+    P, F0 = icosphere(3)  # the script's own sphere
+    enc = load_encoder("bundled")
+    runs = [direction_probe.probe(enc, 2, 32, P, F0, "sphere", seed, (), (-30, 0, 30)) for seed in (1, 2)]
+    assert [r["deformation"] for r in runs[0]] == ["-30°", "0°", "30°", "cube 25%", "cube 50%", "cube 75%"]
+    assert all(v == 0.0 for k, v in runs[0][1].items() if k.startswith("dir"))  # the plain shape against itself
+    assert runs[0][0]["cos 'a twisted sphere'"] != runs[1][0]["cos 'a twisted sphere'"]  # the seeds' cameras differ
+    out = subprocess.run([sys.executable, str(SCRIPT), "--views", "2", "--res", "32", "--twists", "-30", "0", "30",
+                          "--stretches", "--seeds", "1", "2"], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    row = next(line for line in out.stdout.splitlines() if line.startswith("| -30° |"))
+    mean = np.mean([r[0]["cos 'a twisted sphere'"] for r in runs])
+    header = next(line for line in out.stdout.splitlines() if line.startswith("| deformation |"))
+    col = [c.strip() for c in header.strip("|").split("|")].index("cos 'a twisted sphere'")
+    assert float(row.strip("|").split("|")[col]) == pytest.approx(mean, abs=1e-4)
