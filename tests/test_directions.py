@@ -44,6 +44,10 @@ def test_hand_loss_is_lowest_when_a_mirrored_change_points_against_its_own_direc
     across = hand_loss(torch.tensor([[0.0, 2.0], [2.0, 0.0]]), dirs, targets)  # each along the other's direction
     assert against.item() == pytest.approx(-1.0) and along.item() == pytest.approx(1.0)
     assert across.item() == pytest.approx(0.0, abs=1e-6)
+    # a kept change (a mirrored stretch) is held on its own direction: along it is the low loss
+    keep = torch.tensor([False, True])
+    assert hand_loss(torch.tensor([[-3.0, 0.0], [0.0, 0.5]]), dirs, targets, keep).item() == pytest.approx(-1.0)
+    assert hand_loss(torch.tensor([[-3.0, 0.0], [0.0, -0.5]]), dirs, targets, keep).item() == pytest.approx(0.0)
 
 
 @pytest.mark.parametrize("family", ["box", "torus", "chair", "cow"])

@@ -111,7 +111,7 @@ def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
                            "2", "--held-out", "4", "--held-out-instances", "1", "--eval-every", "0", "--batch", "6",
                            "--res", "32", "--views", "1", "--reference-meshes", str(tmp_path / "none"),
                            "--generic", "0.3", "--pair-generic", "0.5", "--direction-both", "--family-changes", "5",
-                           "--faint-pairs", "3", "--faint-only", "twisted", "--hand-weight", "0.5", "--chiral-twists",
+                           "--faint-pairs", "3", "--faint-only", "twisted", "--hand-weight", "0.5", "--hand-keep", "--chiral-twists",
                            "--out", str(tmp_path)], capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-2000:]
     meta = json.loads((tmp_path / "bundled.json").read_text())
@@ -127,6 +127,7 @@ def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
     assert "--faint-pairs 3" in md and "3 more pairs had their size or deformation at a faint strength" in md
     assert "--faint-only twisted" in md and "(only twisted)" in md and "--hand-weight 0.5" in md
     assert all("hand_loss" in c for c in meta["curve"]) and "`directions.hand_loss`, weight 0.5" in md
+    assert "--hand-keep" in md and "mirrored pairs of other attributes were held on their own text change" in md
 
 
 def test_faint_pairs_leave_out_surface_detail():

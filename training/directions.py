@@ -74,16 +74,20 @@ def direction_loss(image_change: torch.Tensor, directions: torch.Tensor, targets
     return 0.5 * (i2t + t2i)
 
 
-def hand_loss(mirrored_change: torch.Tensor, directions: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+def hand_loss(mirrored_change: torch.Tensor, directions: torch.Tensor, targets: torch.Tensor,
+              keep: torch.Tensor | None = None) -> torch.Tensor:
     """Mean cosine of mirrored image changes (P,d) to their own unit text changes (rows ``targets``
-    (P,) of ``directions`` (k,d)); minimised, it points them against it.
+    (P,) of ``directions`` (k,d)); minimised, it points them against it. Where ``keep`` (P,) bool
+    is set (a change a mirror does not reverse, a stretch), the cosine's sign is turned, so that
+    that mirrored change is held on its own direction instead.
 
     A twist's mirror image is the other hand's twist. A model that scores both hands alike (its
     training mirrors half the images) has a cosine even in the twist angle, so at 0°, where every
     run starts, a twist has no slope and the directional loss no consistent pull. Asking the
     mirrored pair's change to point the other way makes the image change linear in the signed
     angle: "twisted" then means the hand every training twist has."""
-    return direction_logits(mirrored_change, directions)[torch.arange(len(targets)), targets].mean()
+    cos = direction_logits(mirrored_change, directions)[torch.arange(len(targets)), targets]
+    return (cos if keep is None else torch.where(keep, -cos, cos)).mean()
 
 
 def pair_batch(families: np.ndarray, size: int, rng: np.random.Generator) -> np.ndarray:

@@ -484,6 +484,7 @@ def train(args):
         pair_family = np.array([train_c[k][0] for k in pairs["labels"]])
         # the twisted pairs, whose mirror images are the other hand's twist (directions.hand_loss)
         hand_pairs = np.flatnonzero([train_c[k][2] == "twisted" for k in pairs["labels"]])
+        other_pairs = np.flatnonzero([train_c[k][2] != "twisted" for k in pairs["labels"]])  # --hand-keep's
         if args.hand_weight and not len(hand_pairs):
             raise SystemExit("--hand-weight needs twisted pairs: none of the pairs has a twisted caption")
     if args.pair_generic:  # the generic text changes, "an object" → "a tall object", and each pair's among them
@@ -544,6 +545,8 @@ def train(args):
             x = torch.cat([x, to_batch(pairs["plain"][pi]), to_batch(pairs["attributed"][pi])])
             if args.hand_weight:  # twisted pairs mirrored: the other hand's twist (directions.hand_loss)
                 hi = hand_pairs[rng.integers(len(hand_pairs), size=max(1, args.pair_batch // 2))]
+                if args.hand_keep:  # as many other pairs, whose mirrored change keeps its direction
+                    hi = np.concatenate([hi, other_pairs[rng.integers(len(other_pairs), size=len(hi))]])
                 x = torch.cat([x, to_batch(pairs["plain"][hi]).flip(-1), to_batch(pairs["attributed"][hi]).flip(-1)])
         img_raw = model.encode_image(enc.preprocess(x))
         img = F.normalize(img_raw[:len(y)], dim=-1)
@@ -577,7 +580,8 @@ def train(args):
             if args.hand_weight:
                 H = len(hi)
                 mirrored = img_raw[n0 + 2 * P + H:] - img_raw[n0 + 2 * P:n0 + 2 * P + H]
-                loss_hand = hand_loss(mirrored, dirs, pair_target[hi])
+                keep = torch.arange(H) >= H // 2 if args.hand_keep else None  # the other pairs come second
+                loss_hand = hand_loss(mirrored, dirs, pair_target[hi], keep)
                 loss = loss + args.hand_weight * loss_hand
             if args.pair_generic and bool((gen_target[pi] >= 0).any()):  # the same change retrieves its generic one too
                 gdirs = F.normalize(txt_raw[gen_rows] - txt_raw[gen_plain], dim=-1)
@@ -843,6 +847,8 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
             + (f"; each step's twisted pairs were also seen mirrored, the other hand's twist, whose image change "
                f"was pointed against the twist's text change (`directions.hand_loss`, weight "
                f"{settings['hand_weight']:g}), so that a twist has a slope at 0°"
+               + ("; as many mirrored pairs of other attributes were held on their own text change"
+                  if settings.get("hand_keep") else "")
                if settings.get("hand_weight") else "")
             + f"). On {ds['n_pairs']} new pairs, one per "
             f"training caption with a size or modifier, among {ds['n_directions']} text changes: R@1 "
@@ -980,6 +986,9 @@ def main():
                    help="weight of a loss that points each mirrored twisted pair's image change against its text "
                         "change (directions.hand_loss: 'twisted' gets a hand, so that a run's twist has a slope "
                         "at 0°; needs --pairs; 0: off)")
+    p.add_argument("--hand-keep", action="store_true",
+                   help="with --hand-weight, as many mirrored pairs of other sizes and deformations, whose image "
+                        "change is held on its own text change (a mirror changes no proportion)")
     p.add_argument("--pair-batch", type=int, default=16, help="pairs per step")
     p.add_argument("--direction-weight", type=float, default=1.0, help="weight of the direction loss")
     p.add_argument("--direction-both", action="store_true",
