@@ -142,6 +142,13 @@ def test_faint_pairs_leave_out_surface_detail():
     assert all(np.abs(p.astype(int) - a.astype(int)).max() > 0 for p, a in zip(plain, attributed))
 
 
+def test_hand_keep_without_the_hand_loss_is_refused_in_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "2", "--pairs", "2", "--hand-keep",
+                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode != 0 and proc.stderr.strip() == "--hand-keep needs --hand-weight W > 0 (it joins the hand loss)"
+    assert not (tmp_path / "bundled.safetensors").exists()
+
+
 def test_faint_only_draws_pairs_of_the_named_modifiers():
     from training.train_bundled import make_pairs
 

@@ -51,8 +51,8 @@ from mideform.render.renderer import Renderer
 from mideform.geometry.shapes import icosphere
 from training.families import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
                                CHANGE_FAMILIES, _roundness, attributed_shape, caption, sphere_to, torus)
-from training.directions import (direction_logits, direction_loss, direction_retrieval, hand_loss, pair_batch, plain_combos,
-                                 plain_index, text_directions)
+from training.directions import (direction_logits, direction_loss, direction_retrieval, hand_loss, pair_batch,
+                                 plain_combos, plain_index, text_directions)
 from training.objects import OBJECTS, SPOT, attribute_mesh, attributed_object, object_mesh
 
 OBJECT_FAMILIES = OBJECTS + (SPOT,)  # written here (objects.py) and spot the cow (CC0)
@@ -464,6 +464,8 @@ def train(args):
     if (args.family_changes or args.faint_pairs or args.hand_weight) and not args.pairs:
         raise SystemExit("--family-changes, --faint-pairs and --hand-weight need --pairs N > 0 "
                          "(they join the direction loss's pairs)")
+    if args.hand_keep and not args.hand_weight:
+        raise SystemExit("--hand-keep needs --hand-weight W > 0 (it joins the hand loss)")
     torch.set_num_threads(args.threads)
     t0 = time.time()
     train_c, held_c = split_combos(args.held_out, args.seed, args.rounded_captions, args.held_out_objects,
