@@ -475,6 +475,7 @@ def train(args):
     data, cached = _load_or_render(args, train_c)
     reused = ["shapes"] if cached else []  # the render sets read from --cache (bundled.md says so)
     imgs, labels = data["imgs"], data["labels"]
+    twisted = np.array([c[2] == "twisted" for c in train_c])  # (combos,): --chiral-twists' and the hand loss's
     pairs = None
     if args.pairs:
         pairs, cached = _load_or_render_pairs(args, train_c)
@@ -485,8 +486,8 @@ def train(args):
             pairs = {k: np.concatenate([pairs[k], faint[k]]) for k in ("plain", "attributed", "labels")}
         pair_family = np.array([train_c[k][0] for k in pairs["labels"]])
         # the twisted pairs, whose mirror images are the other hand's twist (directions.hand_loss)
-        hand_pairs = np.flatnonzero([train_c[k][2] == "twisted" for k in pairs["labels"]])
-        other_pairs = np.flatnonzero([train_c[k][2] != "twisted" for k in pairs["labels"]])  # --hand-keep's
+        hand_pairs = np.flatnonzero(twisted[pairs["labels"]])
+        other_pairs = np.flatnonzero(~twisted[pairs["labels"]])  # --hand-keep's
         if args.hand_weight and not len(hand_pairs):
             raise SystemExit("--hand-weight needs twisted pairs: none of the pairs has a twisted caption")
     if args.pair_generic:  # the generic text changes, "an object" → "a tall object", and each pair's among them
@@ -532,14 +533,12 @@ def train(args):
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda t: min(1.0, (t + 1) / warm) * 0.5 * (1 + np.cos(np.pi * min(1.0, t / args.steps))))
     rng = np.random.default_rng(args.seed)
-    # images whose caption says "twisted" keep their hand (augment); labels index train_c
-    twisted = np.array([c[2] == "twisted" for c in train_c]) if args.chiral_twists else None
     curve = []
     bar = tqdm(range(args.steps), desc="train", unit="step")
     t1 = time.time()
     for step in bar:
         idx = rng.integers(len(imgs), size=args.batch)
-        x = augment(to_batch(imgs[idx]), rng, twisted[labels[idx]] if twisted is not None else None)
+        x = augment(to_batch(imgs[idx]), rng, twisted[labels[idx]] if args.chiral_twists else None)
         y = torch.as_tensor(labels[idx])
         if pairs is not None:  # one forward pass, so that the stem's batch statistics see all of it
             pi = (pair_batch(pair_family, args.pair_batch, rng) if args.direction_both
