@@ -50,6 +50,24 @@ def test_hand_loss_is_lowest_when_a_mirrored_change_points_against_its_own_direc
     assert hand_loss(torch.tensor([[-3.0, 0.0], [0.0, -0.5]]), dirs, targets, keep).item() == pytest.approx(0.0)
 
 
+def test_fixed_plain_directions_move_the_attributed_captions_only():
+    emb = torch.tensor([[1.0, 0.0], [1.0, 3.0], [5.0, 3.0]], requires_grad=True)
+    _, d = text_directions(emb, np.array([-1, 0, 0]), fixed_plain=True)
+    (d * torch.tensor([[0.3, 1.0], [1.0, 0.2]])).sum().backward()
+    assert emb.grad[0].abs().sum() == 0 and emb.grad[1:].abs().sum() > 0
+    assert torch.allclose(d, text_directions(emb, np.array([-1, 0, 0]))[1])  # the same directions
+
+
+def test_hand_loss_with_fixed_text_moves_the_image_changes_only():
+    targets = torch.tensor([0, 1])
+    for fixed, text_moves in ((False, True), (True, False)):
+        dirs = torch.tensor([[1.0, 0.2], [0.3, 1.0]], requires_grad=True)
+        change = torch.tensor([[1.0, 1.0], [2.0, -1.0]], requires_grad=True)
+        hand_loss(change, dirs, targets, fixed_text=fixed).backward()
+        assert change.grad.abs().sum() > 0
+        assert (dirs.grad is not None and dirs.grad.abs().sum() > 0) == text_moves
+
+
 @pytest.mark.parametrize("family", ["box", "torus", "chair", "cow"])
 def test_a_pair_is_one_shape_plain_and_stretched_the_same_way_round(family):
     """The tall twin of a pair is its plain shape stretched along y: the same base draw and turn, so

@@ -39,11 +39,14 @@ def plain_index(combos) -> np.ndarray:
     return np.array([-1 if (c[1] is None and c[2] is None) else plain.get(c[0], -1) for c in combos])
 
 
-def text_directions(text_emb: torch.Tensor, plain: np.ndarray):
+def text_directions(text_emb: torch.Tensor, plain: np.ndarray, fixed_plain: bool = False):
     """(ids (k,), directions (k,d)): the unit text changes E(caption) − E(its plain caption) of the
-    k combos that have a plain one, from raw text embeddings (C,d) and ``plain_index`` (C,)."""
+    k combos that have a plain one, from raw text embeddings (C,d) and ``plain_index`` (C,).
+    ``fixed_plain``: the plain captions' embeddings detached, so that a loss on the directions moves
+    the attributed captions only (a plain caption, "a vase", is shared by all of its noun's changes)."""
     ids = np.flatnonzero(plain >= 0)
-    d = text_emb[torch.as_tensor(ids)] - text_emb[torch.as_tensor(plain[ids])]
+    base = text_emb[torch.as_tensor(plain[ids])]
+    d = text_emb[torch.as_tensor(ids)] - (base.detach() if fixed_plain else base)
     return ids, F.normalize(d, dim=-1)
 
 
@@ -75,7 +78,7 @@ def direction_loss(image_change: torch.Tensor, directions: torch.Tensor, targets
 
 
 def hand_loss(mirrored_change: torch.Tensor, directions: torch.Tensor, targets: torch.Tensor,
-              keep: torch.Tensor | None = None) -> torch.Tensor:
+              keep: torch.Tensor | None = None, fixed_text: bool = False) -> torch.Tensor:
     """Mean cosine of mirrored image changes (P,d) to their own unit text changes (rows ``targets``
     (P,) of ``directions`` (k,d)); minimised, it points them against it. Where ``keep`` (P,) bool
     is set (a change a mirror does not reverse, a stretch), the cosine's sign is turned, so that
@@ -85,8 +88,13 @@ def hand_loss(mirrored_change: torch.Tensor, directions: torch.Tensor, targets: 
     training mirrors half the images) has a cosine even in the twist angle, so at 0°, where every
     run starts, a twist has no slope and the directional loss no consistent pull. Asking the
     mirrored pair's change to point the other way makes the image change linear in the signed
-    angle: "twisted" then means the hand every training twist has."""
-    cos = direction_logits(mirrored_change, directions)[torch.arange(len(targets)), targets]
+    angle: "twisted" then means the hand every training twist has.
+
+    ``fixed_text``: the text changes are detached, so that the loss moves the image tower only (left
+    free, it also turns the text changes, and with them the captions that share their words; neither
+    kept "a flat vase" in stage 10's trials: ``benchmarks/results/objects_directions.md``)."""
+    cos = direction_logits(mirrored_change, directions.detach() if fixed_text else directions)
+    cos = cos[torch.arange(len(targets)), targets]
     return (cos if keep is None else torch.where(keep, -cos, cos)).mean()
 
 

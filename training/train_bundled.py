@@ -464,8 +464,8 @@ def train(args):
     if (args.family_changes or args.faint_pairs or args.hand_weight) and not args.pairs:
         raise SystemExit("--family-changes, --faint-pairs and --hand-weight need --pairs N > 0 "
                          "(they join the direction loss's pairs)")
-    if args.hand_keep and not args.hand_weight:
-        raise SystemExit("--hand-keep needs --hand-weight W > 0 (it joins the hand loss)")
+    if (args.hand_keep or args.hand_text != "both") and not args.hand_weight:
+        raise SystemExit("--hand-keep and --hand-text need --hand-weight W > 0 (they change the hand loss)")
     torch.set_num_threads(args.threads)
     t0 = time.time()
     train_c, held_c = split_combos(args.held_out, args.seed, args.rounded_captions, args.held_out_objects,
@@ -582,7 +582,9 @@ def train(args):
                 H = len(hi)
                 mirrored = img_raw[n0 + 2 * P + H:] - img_raw[n0 + 2 * P:n0 + 2 * P + H]
                 keep = torch.arange(H) >= H // 2 if args.hand_keep else None  # the other pairs come second
-                loss_hand = hand_loss(mirrored, dirs, pair_target[hi], keep)
+                hand_dirs = dirs if args.hand_text == "both" else text_directions(
+                    txt_raw[:len(train_c)], plain_of, fixed_plain=True)[1]  # the family changes are not pair targets here
+                loss_hand = hand_loss(mirrored, hand_dirs, pair_target[hi], keep, fixed_text=args.hand_text == "none")
                 loss = loss + args.hand_weight * loss_hand
             if args.pair_generic and bool((gen_target[pi] >= 0).any()):  # the same change retrieves its generic one too
                 gdirs = F.normalize(txt_raw[gen_rows] - txt_raw[gen_plain], dim=-1)
@@ -694,6 +696,7 @@ def _command(settings: dict) -> str:
                 or (k in ("objects", "held_out_objects", "generic", "pairs", "pair_mild", "pair_generic",
                           "family_changes", "faint_pairs", "hand_weight") and not v) \
                 or (k == "change_mild" and not settings.get("family_changes")) \
+                or (k == "hand_text" and (v == "both" or not settings.get("hand_weight"))) \
                 or (k in ("pair_batch", "direction_weight", "direction_both") and not settings.get("pairs")):
             continue
         value = (" " + " ".join(map(str, v)) if isinstance(v, (list, tuple)) else "" if v is True
@@ -850,6 +853,9 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
                f"{settings['hand_weight']:g}), so that a twist has a slope at 0°"
                + ("; as many mirrored pairs of other attributes were held on their own text change"
                   if settings.get("hand_keep") else "")
+               + ({"attributed": "; the hand loss moved the attributed captions' embeddings, not the plain ones",
+                   "none": "; the hand loss moved the image tower only (its text changes held fixed)"}
+                  .get(settings.get("hand_text", "both"), ""))
                if settings.get("hand_weight") else "")
             + f"). On {ds['n_pairs']} new pairs, one per "
             f"training caption with a size or modifier, among {ds['n_directions']} text changes: R@1 "
@@ -990,6 +996,10 @@ def main():
     p.add_argument("--hand-keep", action="store_true",
                    help="with --hand-weight, as many mirrored pairs of other sizes and deformations, whose image "
                         "change is held on its own text change (a mirror changes no proportion)")
+    p.add_argument("--hand-text", choices=("both", "attributed", "none"), default="both",
+                   help="with --hand-weight, which captions' embeddings the hand loss may move: both of each "
+                        "text change's, the attributed one only ('a twisted vase', not the 'a vase' that the "
+                        "noun's other changes share), or none (the image tower only)")
     p.add_argument("--pair-batch", type=int, default=16, help="pairs per step")
     p.add_argument("--direction-weight", type=float, default=1.0, help="weight of the direction loss")
     p.add_argument("--direction-both", action="store_true",
