@@ -1,11 +1,13 @@
 """Which way do the demo's two CLIP terms pull a shape for "a tall X"? A static probe.
 
     python benchmarks/direction_probe.py [--weights A.safetensors B.safetensors …] [--views 12]
-        [--mesh PATH --noun vase] [--twists -15 0 15 --stretches] [--seeds 1 2 3]
+        [--mesh PATH --noun vase] [--twists -15 0 15 --stretches] [--grows 1.2] [--seeds 1 2 3]
 
 The unit sphere (or ``--mesh``, normalised as a run normalises it, y up) stretched along y by s
-(s < 1 flatter, s > 1 taller), and twisted about y by a degrees from bottom to top, is rendered from
-the demo preset's cameras (framed to the deformed shape, half of them from below and upside down),
+(s < 1 flatter, s > 1 taller), twisted about y by a degrees from bottom to top, and grown by g in
+every direction (framed views of a grown mesh show it as before, and the plain one smaller), is
+rendered from the demo preset's cameras (framed to the deformed shape, half of them from below and
+upside down),
 and for the sphere also blended towards the cube (the demo's "a cube" from "a sphere"),
 and for each prompt the two CLIP terms of ``guidance.losses`` are scored as a run scores them: the
 cosine of the views to the prompt, and the directional cosine of the image change (against the
@@ -37,6 +39,7 @@ from training.families import _base, twist_about_y
 STRETCH = (0.6, 0.8, 0.9, 1.1, 1.25, 1.6)
 TWIST = (30, 60, 120)  # degrees from bottom to top
 CUBE = (0.25, 0.5, 0.75)  # blend from the sphere to its projection onto the cube
+GROW = (1.2,)  # the whole shape scaled: no attribute changes, but a run's framed views see the source shrink
 
 
 def embed(enc, renderer, V: np.ndarray, cams, seed: int) -> torch.Tensor:
@@ -49,15 +52,17 @@ def embed(enc, renderer, V: np.ndarray, cams, seed: int) -> torch.Tensor:
 
 
 def probe(enc, views: int, res: int, P: np.ndarray, F0: np.ndarray, noun: str, seed: int = 1,
-          stretch=STRETCH, twist=TWIST) -> list[dict]:
+          stretch=STRETCH, twist=TWIST, grow=()) -> list[dict]:
     """One row per deformation of P (n,3), F0 (m,3): the cosine and directional scores of each prompt.
-    ``twist``: signed degrees (a negative twist is the other hand's; 0 is the plain shape)."""
+    ``twist``: signed degrees (a negative twist is the other hand's; 0 is the plain shape); ``grow``:
+    factors of the whole shape."""
     base = f"{'an' if noun[0] in 'aeiou' else 'a'} {noun}"
     prompts = tuple(f"a {a} {noun}" for a in ("tall", "flat", "twisted")) + (("a cube",) if noun == "sphere" else ())
     renderer = Renderer(P, F0, res=res, spp=4)
     text = {p: enc.encode_text([p])[0] for p in prompts + (base,)}
     rows = []
     shapes = [(f"×{s:g}", P * [1.0, s, 1.0]) for s in stretch] + [(f"{a:g}°", twist_about_y(P, np.radians(a))) for a in twist]
+    shapes += [(f"grown ×{g:g}", P * g) for g in grow]
     if noun == "sphere":
         on_cube = _base("box", P / np.linalg.norm(P, axis=1, keepdims=True))  # each point pushed out onto the cube
         shapes += [(f"cube {t:.0%}", (1 - t) * P + t * on_cube) for t in CUBE]
@@ -83,6 +88,8 @@ def main():
     p.add_argument("--twists", nargs="*", type=float, default=TWIST,
                    help="twists in degrees, signed (the other hand's below 0; 0: the plain shape; none: no rows)")
     p.add_argument("--stretches", nargs="*", type=float, default=STRETCH, help="stretches along y (none: no rows)")
+    p.add_argument("--grows", nargs="*", type=float, default=GROW,
+                   help="factors of the whole shape (a run that grows its mesh; none: no rows)")
     p.add_argument("--seeds", nargs="+", type=int, default=[1], help="camera seeds; the table is their mean")
     a = p.parse_args()
     if a.mesh:
@@ -97,7 +104,7 @@ def main():
     for w in a.weights:
         specs.BUNDLED_WEIGHTS = w or shipped  # bundled_encoder() reads the config beside the weights
         enc = load_encoder("bundled")
-        runs = [probe(enc, a.views, a.res, P, F0, a.noun, s, a.stretches, a.twists) for s in a.seeds]
+        runs = [probe(enc, a.views, a.res, P, F0, a.noun, s, a.stretches, a.twists, a.grows) for s in a.seeds]
         rows = [{k: v if k == "deformation" else float(np.mean([r[i][k] for r in runs])) for k, v in row.items()}
                 for i, row in enumerate(runs[0])]
         print(f"\n{Path(w).resolve() if w else 'shipped weights'}: {a.mesh or 'sphere'}\n")

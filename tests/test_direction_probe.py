@@ -36,3 +36,16 @@ def test_the_table_is_the_mean_of_its_camera_seeds_with_signed_twists(direction_
     header = next(line for line in out.stdout.splitlines() if line.startswith("| deformation |"))
     col = [c.strip() for c in header.strip("|").split("|")].index("cos 'a twisted sphere'")
     assert float(row.strip("|").split("|")[col]) == pytest.approx(mean, abs=1e-4)
+
+
+def test_a_grown_shape_looks_as_before_and_its_source_smaller(direction_probe):
+    """Framed views of the whole shape grown ×1.2 show it as they show the plain shape (every cosine
+    the same), while the plain shape from those views is smaller: the directional terms see a change."""
+    from mideform.geometry.shapes import icosphere
+    from mideform.guidance.encoders import load_encoder
+
+    P, F0 = icosphere(3)
+    plain, grown = direction_probe.probe(load_encoder("bundled"), 2, 32, P, F0, "sphere", 1, (), (0,), (1.2,))[:2]
+    assert grown["deformation"] == "grown ×1.2"
+    assert all(grown[k] == pytest.approx(plain[k], abs=1e-4) for k in plain if k.startswith("cos"))
+    assert max(abs(v) for k, v in grown.items() if k.startswith("dir")) > 0.05
