@@ -582,8 +582,10 @@ def train(args):
                 H = len(hi)
                 mirrored = img_raw[n0 + 2 * P + H:] - img_raw[n0 + 2 * P:n0 + 2 * P + H]
                 keep = torch.arange(H) >= H // 2 if args.hand_keep else None  # the other pairs come second
-                hand_dirs = dirs if args.hand_text == "both" else text_directions(
-                    txt_raw[:len(train_c)], plain_of, fixed_plain=True)[1]  # the family changes are not pair targets here
+                # "attributed": the plain captions detached ("none" detaches all of dirs in hand_loss); the
+                # hand pairs' targets are rows of the caption changes, which come before the family changes
+                hand_dirs = (text_directions(txt_raw[:len(train_c)], plain_of, fixed_plain=True)[1]
+                             if args.hand_text == "attributed" else dirs)
                 loss_hand = hand_loss(mirrored, hand_dirs, pair_target[hi], keep, fixed_text=args.hand_text == "none")
                 loss = loss + args.hand_weight * loss_hand
             if args.pair_generic and bool((gen_target[pi] >= 0).any()):  # the same change retrieves its generic one too
