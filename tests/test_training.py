@@ -143,13 +143,27 @@ def test_faint_pairs_leave_out_surface_detail():
     assert all(np.abs(p.astype(int) - a.astype(int)).max() > 0 for p, a in zip(plain, attributed))
 
 
-@pytest.mark.parametrize("flag", [["--hand-keep"], ["--hand-text", "none"]])
+@pytest.mark.parametrize("flag", [["--hand-keep"], ["--hand-text", "none"], ["--hand-unsized"]])
 def test_a_hand_option_without_the_hand_loss_is_refused_in_one_line(tmp_path, flag):
     proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "2", "--pairs", "2", *flag,
                            "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert proc.returncode != 0 and proc.stderr.strip() == \
-        "--hand-keep and --hand-text need --hand-weight W > 0 (they change the hand loss)"
+        "--hand-keep, --hand-text and --hand-unsized need --hand-weight W > 0 (they change the hand loss)"
     assert not (tmp_path / "bundled.safetensors").exists()
+
+
+def test_unsized_hand_pairs_are_the_twists_without_a_size():
+    """A mirror reverses a twist, not a stretch: ``--hand-unsized`` mirrors "a twisted box" only,
+    not "a tall twisted box", and --hand-keep's other pairs are the untwisted ones either way."""
+    from training.train_bundled import hand_pair_indices
+
+    combos = [("box", None, None, "a cube"), ("box", None, "twisted", "a twisted box"),
+              ("box", "tall", "twisted", "a tall twisted box"), ("box", "tall", None, "a tall box")]
+    labels = np.array([1, 2, 3, 1, 2, 0])
+    hand, other = hand_pair_indices(combos, labels)
+    assert hand.tolist() == [0, 1, 3, 4] and other.tolist() == [2, 5]
+    hand, other = hand_pair_indices(combos, labels, unsized=True)
+    assert hand.tolist() == [0, 3] and other.tolist() == [2, 5]
 
 
 def test_faint_only_draws_pairs_of_the_named_modifiers():

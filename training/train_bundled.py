@@ -457,6 +457,18 @@ def direction_scores(enc: ClipEncoder, plain, attributed, labels, combos) -> dic
     return direction_retrieval(change, dirs, torch.tensor([pos[int(k)] for k in labels]))
 
 
+def hand_pair_indices(combos, labels: np.ndarray, unsized: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(hand, other): indices of the pairs (``labels`` (N,), rows of ``combos``) that the hand loss
+    mirrors, those whose caption is twisted, and of the others (``--hand-keep``'s), whose caption is not.
+    ``unsized``: the hand pairs are the twists without a size only ("a twisted vase", not "a tall
+    twisted vase"). A mirror reverses a twist but not a stretch, so a sized twist's text change, which
+    holds the stretch's too, is the wrong way for its mirrored change: pointed against it, the mirrored
+    stretch is taught to point against "tall"."""
+    twisted = np.array([c[2] == "twisted" and (c[1] is None or not unsized) for c in combos])
+    plain_or_other = np.array([c[2] != "twisted" for c in combos])
+    return np.flatnonzero(twisted[labels]), np.flatnonzero(plain_or_other[labels])
+
+
 def train(args):
     torch.manual_seed(args.seed)
     if args.pair_generic and not (args.generic and args.pairs):
@@ -464,8 +476,8 @@ def train(args):
     if (args.family_changes or args.faint_pairs or args.hand_weight) and not args.pairs:
         raise SystemExit("--family-changes, --faint-pairs and --hand-weight need --pairs N > 0 "
                          "(they join the direction loss's pairs)")
-    if (args.hand_keep or args.hand_text != "both") and not args.hand_weight:
-        raise SystemExit("--hand-keep and --hand-text need --hand-weight W > 0 (they change the hand loss)")
+    if (args.hand_keep or args.hand_text != "both" or args.hand_unsized) and not args.hand_weight:
+        raise SystemExit("--hand-keep, --hand-text and --hand-unsized need --hand-weight W > 0 (they change the hand loss)")
     torch.set_num_threads(args.threads)
     t0 = time.time()
     train_c, held_c = split_combos(args.held_out, args.seed, args.rounded_captions, args.held_out_objects,
@@ -485,11 +497,10 @@ def train(args):
             reused += ["faint pairs"] if cached else []
             pairs = {k: np.concatenate([pairs[k], faint[k]]) for k in ("plain", "attributed", "labels")}
         pair_family = np.array([train_c[k][0] for k in pairs["labels"]])
-        # the twisted pairs, whose mirror images are the other hand's twist (directions.hand_loss)
-        hand_pairs = np.flatnonzero(twisted[pairs["labels"]])
-        other_pairs = np.flatnonzero(~twisted[pairs["labels"]])  # --hand-keep's
+        hand_pairs, other_pairs = hand_pair_indices(train_c, pairs["labels"], args.hand_unsized)
         if args.hand_weight and not len(hand_pairs):
-            raise SystemExit("--hand-weight needs twisted pairs: none of the pairs has a twisted caption")
+            raise SystemExit("--hand-weight needs twisted pairs: none of the pairs has a twisted caption"
+                             + (" without a size (--hand-unsized)" if args.hand_unsized else ""))
     if args.pair_generic:  # the generic text changes, "an object" → "a tall object", and each pair's among them
         gen_plain = train_caps.index(generic_caption(None, None))
         gen_rows = sorted(set(generic_of.tolist()) - {gen_plain})
@@ -855,6 +866,8 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
                f"{settings['hand_weight']:g}), so that a twist has a slope at 0°"
                + ("; as many mirrored pairs of other attributes were held on their own text change"
                   if settings.get("hand_keep") else "")
+               + ("; only twists without a size were mirrored (a mirror does not reverse a stretch)"
+                  if settings.get("hand_unsized") else "")
                + ({"attributed": "; the hand loss moved the attributed captions' embeddings, not the plain ones",
                    "none": "; the hand loss moved the image tower only (its text changes held fixed)"}
                   .get(settings.get("hand_text", "both"), ""))
@@ -998,6 +1011,10 @@ def main():
     p.add_argument("--hand-keep", action="store_true",
                    help="with --hand-weight, as many mirrored pairs of other sizes and deformations, whose image "
                         "change is held on its own text change (a mirror changes no proportion)")
+    p.add_argument("--hand-unsized", action="store_true",
+                   help="with --hand-weight, mirror only the twisted pairs without a size ('a twisted vase', not "
+                        "'a tall twisted vase'): a mirror reverses the twist but not the stretch, whose text "
+                        "change a sized twist's holds too")
     p.add_argument("--hand-text", choices=("both", "attributed", "none"), default="both",
                    help="with --hand-weight, which captions' embeddings the hand loss may move: both of each "
                         "text change's, the attributed one only ('a twisted vase', not the 'a vase' that the "
