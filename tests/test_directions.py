@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 import torch
 
-from training.directions import direction_loss, direction_retrieval, hand_loss, plain_index, text_directions
+from training.directions import (direction_loss, direction_retrieval, growth_loss, hand_loss, plain_index,
+                                 text_directions)
 from training.families import caption
 
 
@@ -114,6 +115,35 @@ def test_a_pair_is_seen_from_the_same_view():
         assert (p[:3, :3] == t[:3, :3]).all()  # the same background behind both
         assert (np.abs(p - t).sum(-1) > 30).mean() > 0.05  # and a different shape in front
     assert not (plain[0][:3, :3] == plain[1][:3, :3]).all()  # the two views are two draws
+
+
+def test_a_growth_pair_is_one_shape_smaller_and_at_full_size_from_the_same_view():
+    from training.train_bundled import GROWTH, ShapeRenderer
+
+    sr = ShapeRenderer(48, 2)
+    seen = []
+    render_both = sr._render_both
+    sr._render_both = lambda Vp, Va, r, rng, n: seen.append((Vp, Va)) or render_both(Vp, Va, r, rng, n)
+    factors = []
+    for seed in range(6):
+        small, full = sr.render_growth(_combo("box", "tall", "twisted"), np.random.default_rng(seed), 1)
+        Vp, Va = seen[-1]
+        g = np.abs(Va).sum() / np.abs(Vp).sum()
+        assert np.allclose(Va, g * Vp) and GROWTH[0] <= g <= GROWTH[1]  # the same shape, grown about its centre
+        factors.append(g)
+        p, f = small[0].astype(int), full[0].astype(int)
+        assert (p[:3, :3] == f[:3, :3]).all() and (np.abs(p - f).sum(-1) > 30).mean() > 0.02
+    assert min(factors) < 1 < max(factors)  # it grows and shrinks
+
+
+def test_growth_loss_is_the_growth_changes_size_against_the_attribute_changes():
+    growth = torch.tensor([[3.0, 4.0], [0.0, 0.0]], requires_grad=True)  # squared norms 25 and 0
+    attrs = torch.tensor([[1.0, 0.0], [0.0, 2.0], [1.0, 1.0]], requires_grad=True)  # 1, 4, 2
+    loss = growth_loss(growth, attrs)
+    assert float(loss) == pytest.approx(12.5 / (7 / 3))
+    loss.backward()
+    assert attrs.grad is None or not attrs.grad.any()  # the attribute changes are the yardstick, not moved
+    assert growth.grad[0].norm() > 0 and float(growth_loss(torch.zeros(2, 2), attrs)) == 0.0
 
 
 def test_the_loss_asks_a_text_change_to_prefer_its_own_image_change():

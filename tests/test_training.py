@@ -112,7 +112,7 @@ def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
                            "--res", "32", "--views", "1", "--reference-meshes", str(tmp_path / "none"),
                            "--generic", "0.3", "--pair-generic", "0.5", "--direction-both", "--family-changes", "5",
                            "--faint-pairs", "3", "--faint-only", "twisted", "--hand-weight", "0.5", "--hand-keep", "--hand-text", "attributed", "--chiral-twists",
-                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=1200)
+                           "--growth-pairs", "2", "--growth-weight", "0.5", "--out", str(tmp_path)], capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-2000:]
     meta = json.loads((tmp_path / "bundled.json").read_text())
     assert all("direction_loss" in c for c in meta["curve"])
@@ -129,6 +129,8 @@ def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
     assert all("hand_loss" in c for c in meta["curve"]) and "`directions.hand_loss`, weight 0.5" in md
     assert "--hand-keep" in md and "mirrored pairs of other attributes were held on their own text change" in md
     assert "--hand-text attributed" in md and "the hand loss moved the attributed captions' embeddings" in md
+    assert all("growth_loss" in c for c in meta["curve"]) and "--growth-pairs 2 --growth-weight 0.5" in md
+    assert "2 more pairs were one shape smaller and at full size" in md and "`directions.growth_loss`, weight 0.5" in md
 
 
 def test_faint_pairs_leave_out_surface_detail():

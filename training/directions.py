@@ -18,7 +18,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["plain_combos", "plain_index", "text_directions", "direction_logits", "direction_loss", "pair_batch", "direction_retrieval"]
+__all__ = ["plain_combos", "plain_index", "text_directions", "direction_logits", "direction_loss", "hand_loss", "growth_loss", "pair_batch",
+           "direction_retrieval"]
 
 
 def plain_combos(combos) -> dict:
@@ -96,6 +97,18 @@ def hand_loss(mirrored_change: torch.Tensor, directions: torch.Tensor, targets: 
     cos = direction_logits(mirrored_change, directions.detach() if fixed_text else directions)
     cos = cos[torch.arange(len(targets)), targets]
     return (cos if keep is None else torch.where(keep, -cos, cos)).mean()
+
+
+def growth_loss(growth_change: torch.Tensor, attribute_change: torch.Tensor) -> torch.Tensor:
+    """Mean squared norm of the image changes (G,d) of shapes grown in their framed views (the same
+    views show the grown shape as before and its source smaller), over that of attribute pairs'
+    changes (P,d), which are held fixed (detached): 0 when growing changes no embedding.
+
+    A run may grow its whole mesh instead of changing its proportions; where that change has a
+    direction of its own, it takes a share of every attribute's directional score ("a flat vase"
+    runs that grew taller, "a twisted chair" runs that grew instead of twisting: stage 10 of
+    ``benchmarks/results/objects_directions.md``). The ratio keeps the loss free of the embedding's scale."""
+    return growth_change.pow(2).sum(-1).mean() / attribute_change.detach().pow(2).sum(-1).mean().clamp_min(1e-12)
 
 
 def pair_batch(families: np.ndarray, size: int, rng: np.random.Generator) -> np.ndarray:

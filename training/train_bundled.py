@@ -51,12 +51,13 @@ from mideform.render.renderer import Renderer
 from mideform.geometry.shapes import icosphere
 from training.families import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
                                CHANGE_FAMILIES, _roundness, attributed_shape, caption, sphere_to, torus)
-from training.directions import (direction_logits, direction_loss, direction_retrieval, hand_loss, pair_batch,
-                                 plain_combos, plain_index, text_directions)
+from training.directions import (direction_logits, direction_loss, direction_retrieval, growth_loss, hand_loss,
+                                 pair_batch, plain_combos, plain_index, text_directions)
 from training.objects import OBJECTS, SPOT, attribute_mesh, attributed_object, object_mesh
 
 OBJECT_FAMILIES = OBJECTS + (SPOT,)  # written here (objects.py) and spot the cow (CC0)
 GENERIC = "object"  # the noun of the generic captions: "a tall object"
+GROWTH = (0.8, 1.5)  # --growth-pairs: the factor a shape grows by (log-uniform; below 1 it shrinks)
 ALL_FAMILIES = FAMILIES + OBJECT_FAMILIES + (GENERIC,)  # the attribute heads' family vocabulary
 
 MODEL_CONFIG = {
@@ -195,6 +196,14 @@ class ShapeRenderer:
         directional loss compares a render with the source's. Returns (plain views, attributed views)."""
         return self._render_both(*self.pair_meshes(combo, rng), rng, n_views)
 
+    def render_growth(self, combo, rng, n_views: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """``combo``'s attributed shape (``pair_meshes``) at 1/g of its size and at full size, g drawn
+        log-uniformly from ``GROWTH``, seen as ``render_pair`` sees a pair: framed views of a mesh that
+        a run has grown by g show it as before, and its source smaller. Returns (smaller views, full)."""
+        _, Va, r = self.pair_meshes(combo, rng)
+        g = float(np.exp(rng.uniform(*np.log(GROWTH))))
+        return self._render_both(Va / g, Va, r, rng, n_views)
+
     def render_change(self, family, rng, n_views: int, mild: float = 0.0) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """The sphere and ``families.sphere_to(family)``, turned alike, seen as ``render_pair`` sees a pair.
         Returns (sphere views, changed views)."""
@@ -236,7 +245,7 @@ def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="fra
 
 
 def make_pairs(combo_list, n_pairs, n_views, res, spp, seed, desc, camera="framed", band="train", mild=0.0,
-               mild_objects=False, faint=False, only=None):
+               mild_objects=False, faint=False, only=None, growth=False):
     """(plain images (N,res,res,3) uint8, attributed images (N,res,res,3), caption index (N,)) for
     n_pairs shapes (each combo once when n_pairs is not larger) drawn from the combos of
     ``combo_list`` that have a size or modifier and whose family's plain combo is in the list
@@ -246,7 +255,9 @@ def make_pairs(combo_list, n_pairs, n_views, res, spp, seed, desc, camera="frame
     ``mild_objects``: the objects' sizes and deformations too (surface detail stays at full strength);
     ``faint``: every pair, primitive or object, at ``families.FAINT``'s strengths, just off the plain
     shape, and only combos without surface detail (which has no faint band); ``only``: the
-    modifiers (e.g. ``("twisted",)``) whose combos alone are drawn (None: all)."""
+    modifiers (e.g. ``("twisted",)``) whose combos alone are drawn (None: all); ``growth``: each
+    pair is one attributed shape smaller and at full size instead (``ShapeRenderer.render_growth``),
+    labelled with its combo."""
     rng = np.random.default_rng(seed)
     sr = ShapeRenderer(res, spp, camera, band=band, mild=1.0 if faint else mild,
                        mild_objects=mild_objects or faint, faint=faint)
@@ -257,7 +268,7 @@ def make_pairs(combo_list, n_pairs, n_views, res, spp, seed, desc, camera="frame
     picks = ok[rng.integers(len(ok), size=n_pairs)] if n_pairs > len(ok) else ok
     plain, attributed, labels = [], [], []
     for k in tqdm(picks, desc=desc, unit="pair"):
-        p, a = sr.render_pair(combo_list[k], rng, n_views)
+        p, a = (sr.render_growth if growth else sr.render_pair)(combo_list[k], rng, n_views)
         plain += p
         attributed += a
         labels += [int(k)] * len(p)
@@ -423,6 +434,19 @@ def _load_or_render_faint(args, train_c) -> tuple[dict, bool]:
     return _cached_renders(_cache_twin(args, "faint"), key, render)
 
 
+def _load_or_render_growth(args, train_c) -> tuple[dict, bool]:
+    """The growth pairs (``--growth-pairs``), and whether they came from ``--cache``'s ``_growth`` twin."""
+    key = {k: getattr(args, k) for k in ("growth_pairs", "views", "res", "spp", "held_out", "seed", "camera",
+                                         "rounded_captions", "objects", "held_out_objects")}
+
+    def render():
+        plain, grown, labels = make_pairs(train_c, args.growth_pairs, args.views, args.res, args.spp,
+                                          args.seed + 1100, "render growth pairs", args.camera, growth=True)
+        return dict(plain=plain, attributed=grown, labels=labels)
+
+    return _cached_renders(_cache_twin(args, "growth"), key, render)
+
+
 def _load_or_render_changes(args) -> tuple[dict, bool]:
     """The family changes (``--family-changes``), and whether they came from ``--cache``'s ``_changes`` twin."""
     key = {k: getattr(args, k) for k in ("family_changes", "change_mild", "views", "res", "spp", "seed", "camera",
@@ -473,8 +497,8 @@ def train(args):
     torch.manual_seed(args.seed)
     if args.pair_generic and not (args.generic and args.pairs):
         raise SystemExit("--pair-generic needs --generic G > 0 and --pairs N > 0")
-    if (args.family_changes or args.faint_pairs or args.hand_weight) and not args.pairs:
-        raise SystemExit("--family-changes, --faint-pairs and --hand-weight need --pairs N > 0 "
+    if (args.family_changes or args.faint_pairs or args.hand_weight or args.growth_pairs) and not args.pairs:
+        raise SystemExit("--family-changes, --faint-pairs, --hand-weight and --growth-pairs need --pairs N > 0 "
                          "(they join the direction loss's pairs)")
     if (args.hand_keep or args.hand_text != "both" or args.hand_unsized) and not args.hand_weight:
         raise SystemExit("--hand-keep, --hand-text and --hand-unsized need --hand-weight W > 0 (they change the hand loss)")
@@ -488,7 +512,7 @@ def train(args):
     reused = ["shapes"] if cached else []  # the render sets read from --cache (bundled.md says so)
     imgs, labels = data["imgs"], data["labels"]
     twisted = np.array([c[2] == "twisted" for c in train_c])  # (combos,): --chiral-twists' and the hand loss's
-    pairs = None
+    pairs = growth = None
     if args.pairs:
         pairs, cached = _load_or_render_pairs(args, train_c)
         reused += ["pairs"] if cached else []
@@ -498,6 +522,9 @@ def train(args):
             pairs = {k: np.concatenate([pairs[k], faint[k]]) for k in ("plain", "attributed", "labels")}
         pair_family = np.array([train_c[k][0] for k in pairs["labels"]])
         hand_pairs, other_pairs = hand_pair_indices(train_c, pairs["labels"], args.hand_unsized)
+        if args.growth_pairs:  # one shape at two sizes in its framed views: a change of no attribute
+            growth, cached = _load_or_render_growth(args, train_c)
+            reused += ["growth pairs"] if cached else []
         if args.hand_weight and not len(hand_pairs):
             raise SystemExit("--hand-weight needs twisted pairs: none of the pairs has a twisted caption"
                              + (" without a size (--hand-unsized)" if args.hand_unsized else ""))
@@ -560,6 +587,9 @@ def train(args):
                 if args.hand_keep:  # as many other pairs, whose mirrored change keeps its direction
                     hi = np.concatenate([hi, other_pairs[rng.integers(len(other_pairs), size=len(hi))]])
                 x = torch.cat([x, to_batch(pairs["plain"][hi]).flip(-1), to_batch(pairs["attributed"][hi]).flip(-1)])
+            if growth is not None:  # last in the batch, after the hand loss's mirrored pairs
+                gi = rng.integers(len(growth["labels"]), size=max(1, args.pair_batch // 2))
+                x = torch.cat([x, to_batch(growth["plain"][gi]), to_batch(growth["attributed"][gi])])
         img_raw = model.encode_image(enc.preprocess(x))
         img = F.normalize(img_raw[:len(y)], dim=-1)
         txt_raw = model.encode_text(tokens)
@@ -589,9 +619,13 @@ def train(args):
                 dirs = torch.cat([dirs, F.normalize(txt_raw[change_rows] - txt_raw[first["sphere"]], dim=-1)])
             loss_dir = direction_loss(change, dirs, pair_target[pi], dir_scale.exp(), both=args.direction_both)
             loss = loss + args.direction_weight * loss_dir
+            if growth is not None:
+                G = len(gi)
+                loss_growth = growth_loss(img_raw[len(img_raw) - G:] - img_raw[len(img_raw) - 2 * G:len(img_raw) - G], change)
+                loss = loss + args.growth_weight * loss_growth
             if args.hand_weight:
                 H = len(hi)
-                mirrored = img_raw[n0 + 2 * P + H:] - img_raw[n0 + 2 * P:n0 + 2 * P + H]
+                mirrored = img_raw[n0 + 2 * P + H:n0 + 2 * P + 2 * H] - img_raw[n0 + 2 * P:n0 + 2 * P + H]
                 keep = torch.arange(H) >= H // 2 if args.hand_keep else None  # the other pairs come second
                 # "attributed": the plain captions detached ("none" detaches all of dirs in hand_loss); the
                 # hand pairs' targets are rows of the caption changes, which come before the family changes
@@ -616,6 +650,8 @@ def train(args):
                 curve[-1]["direction_loss"] = round(float(loss_dir.detach()), 4)
             if args.hand_weight:
                 curve[-1]["hand_loss"] = round(float(loss_hand.detach()), 4)
+            if growth is not None:
+                curve[-1]["growth_loss"] = round(float(loss_growth.detach()), 4)
             bar.set_postfix(loss=f"{float(loss.detach()):.3f}", acc=f"{acc:.2f}")
         if args.eval_every and (step + 1) % args.eval_every == 0:
             model.eval()
@@ -707,7 +743,8 @@ def _command(settings: dict) -> str:
     for k, v in settings.items():
         if k in ("cache", "threads", "out", "report_only", "reference_meshes") or v is None or v is False \
                 or (k in ("objects", "held_out_objects", "generic", "pairs", "pair_mild", "pair_generic",
-                          "family_changes", "faint_pairs", "hand_weight") and not v) \
+                          "family_changes", "faint_pairs", "hand_weight", "growth_pairs") and not v) \
+                or (k == "growth_weight" and not settings.get("growth_pairs")) \
                 or (k == "change_mild" and not settings.get("family_changes")) \
                 or (k == "hand_text" and (v == "both" or not settings.get("hand_weight"))) \
                 or (k in ("pair_batch", "direction_weight", "direction_both") and not settings.get("pairs")):
@@ -872,6 +909,10 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
                    "none": "; the hand loss moved the image tower only (its text changes held fixed)"}
                   .get(settings.get("hand_text", "both"), ""))
                if settings.get("hand_weight") else "")
+            + (f"; {settings['growth_pairs']} more pairs were one shape smaller and at full size in its framed "
+               "views (a mesh a run grows, its source smaller), whose image change was held small against the "
+               f"attribute pairs' (`directions.growth_loss`, weight {settings['growth_weight']:g}), so that growing "
+               "the whole mesh buys no attribute" if settings.get("growth_pairs") else "")
             + f"). On {ds['n_pairs']} new pairs, one per "
             f"training caption with a size or modifier, among {ds['n_directions']} text changes: R@1 "
             f"{ds['change_to_text_change_R@1']:.3f}, R@5 {ds['change_to_text_change_R@5']:.3f}, mean cosine to "
@@ -1015,6 +1056,11 @@ def main():
                    help="with --hand-weight, mirror only the twisted pairs without a size ('a twisted vase', not "
                         "'a tall twisted vase'): a mirror reverses the twist but not the stretch, whose text "
                         "change a sized twist's holds too")
+    p.add_argument("--growth-pairs", type=int, default=0, metavar="N",
+                   help="N pairs of one shape smaller and at full size in its framed views (a run that grows its "
+                        "mesh sees its source smaller), whose image change is held small against the attribute "
+                        "pairs' (directions.growth_loss); needs --pairs; 0: off")
+    p.add_argument("--growth-weight", type=float, default=1.0, metavar="W", help="weight of --growth-pairs' loss")
     p.add_argument("--hand-text", choices=("both", "attributed", "none"), default="both",
                    help="with --hand-weight, which captions' embeddings the hand loss may move: both of each "
                         "text change's, the attributed one only ('a twisted vase', not the 'a vase' that the "
