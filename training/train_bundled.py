@@ -511,7 +511,7 @@ def train(args):
     data, cached = _load_or_render(args, train_c)
     reused = ["shapes"] if cached else []  # the render sets read from --cache (bundled.md says so)
     imgs, labels = data["imgs"], data["labels"]
-    twisted = np.array([c[2] == "twisted" for c in train_c])  # (combos,): --chiral-twists' and the hand loss's
+    twisted = np.array([c[2] == "twisted" for c in train_c])  # (combos,): --chiral-twists' (the hand loss's: hand_pair_indices)
     pairs = growth = None
     if args.pairs:
         pairs, cached = _load_or_render_pairs(args, train_c)
