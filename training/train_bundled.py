@@ -522,12 +522,12 @@ def train(args):
             pairs = {k: np.concatenate([pairs[k], faint[k]]) for k in ("plain", "attributed", "labels")}
         pair_family = np.array([train_c[k][0] for k in pairs["labels"]])
         hand_pairs, other_pairs = hand_pair_indices(train_c, pairs["labels"], args.hand_unsized)
-        if args.growth_pairs:  # one shape at two sizes in its framed views: a change of no attribute
-            growth, cached = _load_or_render_growth(args, train_c)
-            reused += ["growth pairs"] if cached else []
         if args.hand_weight and not len(hand_pairs):
             raise SystemExit("--hand-weight needs twisted pairs: none of the pairs has a twisted caption"
                              + (" without a size (--hand-unsized)" if args.hand_unsized else ""))
+        if args.growth_pairs:  # one shape at two sizes in its framed views: a change of no attribute
+            growth, cached = _load_or_render_growth(args, train_c)
+            reused += ["growth pairs"] if cached else []
     if args.pair_generic:  # the generic text changes, "an object" → "a tall object", and each pair's among them
         gen_plain = train_caps.index(generic_caption(None, None))
         gen_rows = sorted(set(generic_of.tolist()) - {gen_plain})
