@@ -51,6 +51,25 @@ def test_hand_loss_is_lowest_when_a_mirrored_change_points_against_its_own_direc
     assert hand_loss(torch.tensor([[-3.0, 0.0], [0.0, -0.5]]), dirs, targets, keep).item() == pytest.approx(0.0)
 
 
+def test_hand_loss_with_the_own_change_is_half_the_mirrored_cosine_minus_the_own_one():
+    """``own_change``: the unmirrored twist is pulled along its text change as the mirrored one is
+    pushed against it; the other hand alone can no longer meet the loss."""
+    dirs = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    targets = torch.tensor([0, 1])
+    mirrored = torch.tensor([[-3.0, 0.0], [0.0, -0.5]])  # cosines −1, −1
+    assert hand_loss(mirrored, dirs, targets, own_change=torch.tensor([[2.0, 0.0], [0.0, 4.0]])).item() \
+        == pytest.approx(-1.0)
+    # the own changes across their directions (cosine 0): only the mirrored half counts
+    assert hand_loss(mirrored, dirs, targets, own_change=torch.tensor([[0.0, 2.0], [1.0, 0.0]])).item() \
+        == pytest.approx(-0.5)
+    # an own change that points against its direction costs as much as a mirrored one along it
+    assert hand_loss(mirrored, dirs, targets, own_change=torch.tensor([[-2.0, 0.0], [0.0, -4.0]])).item() \
+        == pytest.approx(0.0, abs=1e-6)
+    own = torch.tensor([[1.0, 1.0], [1.0, 1.0]], requires_grad=True)
+    hand_loss(mirrored, dirs, targets, own_change=own).backward()
+    assert own.grad[0, 0] < 0 and own.grad[1, 1] < 0  # descending raises each own cosine
+
+
 def test_fixed_plain_directions_move_the_attributed_captions_only():
     emb = torch.tensor([[1.0, 0.0], [1.0, 3.0], [5.0, 3.0]], requires_grad=True)
     _, d = text_directions(emb, np.array([-1, 0, 0]), fixed_plain=True)

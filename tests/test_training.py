@@ -111,7 +111,7 @@ def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
                            "2", "--held-out", "4", "--held-out-instances", "1", "--eval-every", "0", "--batch", "6",
                            "--res", "32", "--views", "1", "--reference-meshes", str(tmp_path / "none"),
                            "--generic", "0.3", "--pair-generic", "0.5", "--direction-both", "--family-changes", "5",
-                           "--faint-pairs", "3", "--faint-only", "twisted", "--hand-weight", "0.5", "--hand-keep", "--hand-text", "attributed", "--chiral-twists",
+                           "--faint-pairs", "3", "--faint-only", "twisted", "--hand-weight", "0.5", "--hand-keep", "--hand-text", "attributed", "--hand-own", "--chiral-twists",
                            "--growth-pairs", "2", "--growth-weight", "0.5", "--out", str(tmp_path)], capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-2000:]
     meta = json.loads((tmp_path / "bundled.json").read_text())
@@ -129,6 +129,7 @@ def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
     assert all("hand_loss" in c for c in meta["curve"]) and "`directions.hand_loss`, weight 0.5" in md
     assert "--hand-keep" in md and "mirrored pairs of other attributes were held on their own text change" in md
     assert "--hand-text attributed" in md and "the hand loss moved the attributed captions' embeddings" in md
+    assert "--hand-own" in md and "the same pairs unmirrored were pointed along their text change" in md
     assert all("growth_loss" in c for c in meta["curve"]) and "--growth-pairs 2 --growth-weight 0.5" in md
     assert "2 more pairs were one shape smaller and at full size" in md and "`directions.growth_loss`, weight 0.5" in md
 
@@ -145,12 +146,12 @@ def test_faint_pairs_leave_out_surface_detail():
     assert all(np.abs(p.astype(int) - a.astype(int)).max() > 0 for p, a in zip(plain, attributed))
 
 
-@pytest.mark.parametrize("flag", [["--hand-keep"], ["--hand-text", "none"], ["--hand-unsized"]])
+@pytest.mark.parametrize("flag", [["--hand-keep"], ["--hand-text", "none"], ["--hand-unsized"], ["--hand-own"]])
 def test_a_hand_option_without_the_hand_loss_is_refused_in_one_line(tmp_path, flag):
     proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "2", "--pairs", "2", *flag,
                            "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert proc.returncode != 0 and proc.stderr.strip() == \
-        "--hand-keep, --hand-text and --hand-unsized need --hand-weight W > 0 (they change the hand loss)"
+        "--hand-keep, --hand-text, --hand-unsized and --hand-own need --hand-weight W > 0 (they change the hand loss)"
     assert not (tmp_path / "bundled.safetensors").exists()
 
 

@@ -79,7 +79,8 @@ def direction_loss(image_change: torch.Tensor, directions: torch.Tensor, targets
 
 
 def hand_loss(mirrored_change: torch.Tensor, directions: torch.Tensor, targets: torch.Tensor,
-              keep: torch.Tensor | None = None, fixed_text: bool = False) -> torch.Tensor:
+              keep: torch.Tensor | None = None, fixed_text: bool = False,
+              own_change: torch.Tensor | None = None) -> torch.Tensor:
     """Mean cosine of mirrored image changes (P,d) to their own unit text changes (rows ``targets``
     (P,) of ``directions`` (k,d)); minimised, it points them against it. Where ``keep`` (P,) bool
     is set (a change a mirror does not reverse, a stretch), the cosine's sign is turned, so that
@@ -93,10 +94,19 @@ def hand_loss(mirrored_change: torch.Tensor, directions: torch.Tensor, targets: 
 
     ``fixed_text``: the text changes are detached, so that the loss moves the image tower only (left
     free, it also turns the text changes, and with them the captions that share their words; neither
-    kept "a flat vase" in stage 10's trials: ``benchmarks/results/objects_directions.md``)."""
-    cos = direction_logits(mirrored_change, directions.detach() if fixed_text else directions)
-    cos = cos[torch.arange(len(targets)), targets]
-    return (cos if keep is None else torch.where(keep, -cos, cos)).mean()
+    kept "a flat vase" in stage 10's trials: ``benchmarks/results/objects_directions.md``).
+
+    ``own_change`` (P,d): the same pairs unmirrored; the loss is then half the difference of the two
+    means, the mirrored cosine's minus the own one's, so that it raises the trained hand's cosine as
+    much as it lowers the other hand's (alone, the mirrored term can be met by the other hand only:
+    stage 11's probe scored −15° at −0.07 and +15° at +0.02)."""
+    dirs = directions.detach() if fixed_text else directions
+    rows = torch.arange(len(targets))
+    cos = direction_logits(mirrored_change, dirs)[rows, targets]
+    mirrored = (cos if keep is None else torch.where(keep, -cos, cos)).mean()
+    if own_change is None:
+        return mirrored
+    return 0.5 * (mirrored - direction_logits(own_change, dirs)[rows, targets].mean())
 
 
 def growth_loss(growth_change: torch.Tensor, attribute_change: torch.Tensor) -> torch.Tensor:

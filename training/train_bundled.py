@@ -500,8 +500,9 @@ def train(args):
     if (args.family_changes or args.faint_pairs or args.hand_weight or args.growth_pairs) and not args.pairs:
         raise SystemExit("--family-changes, --faint-pairs, --hand-weight and --growth-pairs need --pairs N > 0 "
                          "(they join the direction loss's pairs)")
-    if (args.hand_keep or args.hand_text != "both" or args.hand_unsized) and not args.hand_weight:
-        raise SystemExit("--hand-keep, --hand-text and --hand-unsized need --hand-weight W > 0 (they change the hand loss)")
+    if (args.hand_keep or args.hand_text != "both" or args.hand_unsized or args.hand_own) and not args.hand_weight:
+        raise SystemExit("--hand-keep, --hand-text, --hand-unsized and --hand-own need --hand-weight W > 0 "
+                         "(they change the hand loss)")
     torch.set_num_threads(args.threads)
     t0 = time.time()
     train_c, held_c = split_combos(args.held_out, args.seed, args.rounded_captions, args.held_out_objects,
@@ -587,6 +588,8 @@ def train(args):
                 if args.hand_keep:  # as many other pairs, whose mirrored change keeps its direction
                     hi = np.concatenate([hi, other_pairs[rng.integers(len(other_pairs), size=len(hi))]])
                 x = torch.cat([x, to_batch(pairs["plain"][hi]).flip(-1), to_batch(pairs["attributed"][hi]).flip(-1)])
+                if args.hand_own:  # the same pairs unmirrored, after the mirrored ones
+                    x = torch.cat([x, to_batch(pairs["plain"][hi]), to_batch(pairs["attributed"][hi])])
             if growth is not None:  # last in the batch, after the hand loss's mirrored pairs
                 gi = rng.integers(len(growth["labels"]), size=max(1, args.pair_batch // 2))
                 x = torch.cat([x, to_batch(growth["plain"][gi]), to_batch(growth["attributed"][gi])])
@@ -631,7 +634,10 @@ def train(args):
                 # hand pairs' targets are rows of the caption changes, which come before the family changes
                 hand_dirs = (text_directions(txt_raw[:len(train_c)], plain_of, fixed_plain=True)[1]
                              if args.hand_text == "attributed" else dirs)
-                loss_hand = hand_loss(mirrored, hand_dirs, pair_target[hi], keep, fixed_text=args.hand_text == "none")
+                own = (img_raw[n0 + 2 * P + 3 * H:n0 + 2 * P + 4 * H] - img_raw[n0 + 2 * P + 2 * H:n0 + 2 * P + 3 * H]
+                       if args.hand_own else None)
+                loss_hand = hand_loss(mirrored, hand_dirs, pair_target[hi], keep, fixed_text=args.hand_text == "none",
+                                      own_change=own)
                 loss = loss + args.hand_weight * loss_hand
             if args.pair_generic and bool((gen_target[pi] >= 0).any()):  # the same change retrieves its generic one too
                 gdirs = F.normalize(txt_raw[gen_rows] - txt_raw[gen_plain], dim=-1)
@@ -905,6 +911,8 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
                   if settings.get("hand_keep") else "")
                + ("; only twists without a size were mirrored (a mirror does not reverse a stretch)"
                   if settings.get("hand_unsized") else "")
+               + ("; the same pairs unmirrored were pointed along their text change as much (the loss is half "
+                  "the difference of the two hands' cosines)" if settings.get("hand_own") else "")
                + ({"attributed": "; the hand loss moved the attributed captions' embeddings, not the plain ones",
                    "none": "; the hand loss moved the image tower only (its text changes held fixed)"}
                   .get(settings.get("hand_text", "both"), ""))
@@ -1056,6 +1064,10 @@ def main():
                    help="with --hand-weight, mirror only the twisted pairs without a size ('a twisted vase', not "
                         "'a tall twisted vase'): a mirror reverses the twist but not the stretch, whose text "
                         "change a sized twist's holds too")
+    p.add_argument("--hand-own", action="store_true",
+                   help="with --hand-weight, the same twisted pairs unmirrored too, whose image change the loss "
+                        "points along their text change as much as it points the mirrored one against it "
+                        "(directions.hand_loss's own_change)")
     p.add_argument("--growth-pairs", type=int, default=0, metavar="N",
                    help="N pairs of one shape smaller and at full size in its framed views (a run that grows its "
                         "mesh sees its source smaller), whose image change is held small against the attribute "
