@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import torch
 
-from training.directions import (direction_loss, direction_retrieval, growth_loss, hand_loss, plain_index,
+from training.directions import (direction_loss, direction_retrieval, growth_loss, hand_loss, hold_off_loss, plain_index,
                                  text_directions)
 from training.families import caption
 
@@ -68,6 +68,15 @@ def test_hand_loss_with_the_own_change_is_half_the_mirrored_cosine_minus_the_own
     own = torch.tensor([[1.0, 1.0], [1.0, 1.0]], requires_grad=True)
     hand_loss(mirrored, dirs, targets, own_change=own).backward()
     assert own.grad[0, 0] < 0 and own.grad[1, 1] < 0  # descending raises each own cosine
+
+
+def test_hold_off_loss_is_the_mean_squared_cosine_to_the_direction_held_off():
+    dirs = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    rows = torch.tensor([1, 1])
+    assert hold_off_loss(torch.tensor([[3.0, 0.0], [-2.0, 0.0]]), dirs, rows).item() == pytest.approx(0.0)
+    # along it or against it costs alike: a stretch must not point against the twist either
+    assert hold_off_loss(torch.tensor([[0.0, 3.0], [0.0, -1.0]]), dirs, rows).item() == pytest.approx(1.0)
+    assert hold_off_loss(torch.tensor([[1.0, 1.0], [0.0, 2.0]]), dirs, rows).item() == pytest.approx(0.75)
 
 
 def test_fixed_plain_directions_move_the_attributed_captions_only():

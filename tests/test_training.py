@@ -111,7 +111,7 @@ def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
                            "2", "--held-out", "4", "--held-out-instances", "1", "--eval-every", "0", "--batch", "6",
                            "--res", "32", "--views", "1", "--reference-meshes", str(tmp_path / "none"),
                            "--generic", "0.3", "--pair-generic", "0.5", "--direction-both", "--family-changes", "5",
-                           "--faint-pairs", "3", "--faint-only", "twisted", "--hand-weight", "0.5", "--hand-keep", "--hand-text", "attributed", "--hand-own", "--chiral-twists",
+                           "--faint-pairs", "3", "--faint-only", "twisted", "--hand-weight", "0.5", "--hand-keep", "--hand-text", "attributed", "--hand-own", "--stretch-off", "2", "--chiral-twists",
                            "--growth-pairs", "2", "--growth-weight", "0.5", "--out", str(tmp_path)], capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-2000:]
     meta = json.loads((tmp_path / "bundled.json").read_text())
@@ -130,6 +130,8 @@ def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
     assert "--hand-keep" in md and "mirrored pairs of other attributes were held on their own text change" in md
     assert "--hand-text attributed" in md and "the hand loss moved the attributed captions' embeddings" in md
     assert "--hand-own" in md and "the same pairs unmirrored were pointed along their text change" in md
+    assert all("stretch_off_loss" in c for c in meta["curve"]) and "--stretch-off 2.0" in md
+    assert "`directions.hold_off_loss`, weight 2" in md
     assert all("growth_loss" in c for c in meta["curve"]) and "--growth-pairs 2 --growth-weight 0.5" in md
     assert "2 more pairs were one shape smaller and at full size" in md and "`directions.growth_loss`, weight 0.5" in md
 
@@ -153,6 +155,19 @@ def test_a_hand_option_without_the_hand_loss_is_refused_in_one_line(tmp_path, fl
     assert proc.returncode != 0 and proc.stderr.strip() == \
         "--hand-keep, --hand-text, --hand-unsized and --hand-own need --hand-weight W > 0 (they change the hand loss)"
     assert not (tmp_path / "bundled.safetensors").exists()
+
+
+def test_stretched_pairs_are_held_off_their_own_familys_unsized_twist():
+    """``--stretch-off``'s pairs: sizes without a modifier, each with its family's "a twisted X";
+    a family without one (or without its plain caption) has none."""
+    from training.train_bundled import stretch_twist_rows
+    combos = [("box", None, None, "a cube"), ("box", None, "twisted", "a twisted box"),
+              ("box", "tall", None, "a tall box"), ("box", "tall", "twisted", "a tall twisted box"),
+              ("vase", None, None, "a vase"), ("vase", "flat", None, "a flat vase"),
+              ("cup", None, "twisted", "a twisted cup"), ("cup", "tall", None, "a tall cup")]
+    labels = np.array([2, 1, 5, 3, 2, 7, 0])
+    pairs, rows = stretch_twist_rows(combos, labels)
+    assert pairs.tolist() == [0, 4] and rows.tolist() == [1, 1]
 
 
 def test_unsized_hand_pairs_are_the_twists_without_a_size():

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["plain_combos", "plain_index", "text_directions", "direction_logits", "direction_loss", "hand_loss", "growth_loss", "pair_batch",
+__all__ = ["plain_combos", "plain_index", "text_directions", "direction_logits", "direction_loss", "hand_loss", "hold_off_loss", "growth_loss", "pair_batch",
            "direction_retrieval"]
 
 
@@ -107,6 +107,19 @@ def hand_loss(mirrored_change: torch.Tensor, directions: torch.Tensor, targets: 
     if own_change is None:
         return mirrored
     return 0.5 * (mirrored - direction_logits(own_change, dirs)[rows, targets].mean())
+
+
+def hold_off_loss(image_change: torch.Tensor, directions: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+    """Mean squared cosine of image changes (P,d) to directions they must not move along (rows ``rows``
+    (P,) of ``directions`` (k,d)): 0 when each change is orthogonal to its row, whatever its sign.
+
+    What it is for: a stretch's change scored higher on "a twisted chair"'s direction than a twist's
+    did (stage 12 of ``benchmarks/results/objects_directions.md``: 0.125 against −0.015 on chair1), so
+    a run asked for a twist bought the score by stretching. The direction loss only asks each change
+    to score highest on its own direction; this asks a stretch to score nothing on the twist's, in
+    either sign (a stretch pointed against "twisted" would make twisted runs flatten instead)."""
+    cos = direction_logits(image_change, directions)[torch.arange(len(rows)), rows]
+    return cos.pow(2).mean()
 
 
 def growth_loss(growth_change: torch.Tensor, attribute_change: torch.Tensor) -> torch.Tensor:

@@ -52,6 +52,7 @@ from mideform.geometry.shapes import icosphere
 from training.families import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
                                CHANGE_FAMILIES, _roundness, attributed_shape, caption, sphere_to, torus)
 from training.directions import (direction_logits, direction_loss, direction_retrieval, growth_loss, hand_loss,
+                                 hold_off_loss,
                                  pair_batch, plain_combos, plain_index, text_directions)
 from training.objects import OBJECTS, SPOT, attribute_mesh, attributed_object, object_mesh
 
@@ -493,6 +494,18 @@ def hand_pair_indices(combos, labels: np.ndarray, unsized: bool = False) -> tupl
     return np.flatnonzero(twisted[labels]), np.flatnonzero(plain_or_other[labels])
 
 
+def stretch_twist_rows(combos, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(pairs, rows): indices of the pairs (``labels`` (N,), rows of ``combos``) whose caption is a
+    size without a modifier ("a tall vase"), and for each the index in ``combos`` of its family's
+    twist without a size ("a twisted vase"); pairs of a family without that combo (or without the
+    plain combo its text change starts from) are left out."""
+    has_plain = plain_index(combos) >= 0  # a twist without its plain caption has no text change
+    twist_of = {c[0]: k for k, c in enumerate(combos) if c[1] is None and c[2] == "twisted" and has_plain[k]}
+    combo_row = np.array([twist_of.get(c[0], -1) if c[1] is not None and c[2] is None else -1 for c in combos])
+    keep = np.flatnonzero(combo_row[labels] >= 0)
+    return keep, combo_row[labels[keep]]
+
+
 def train(args):
     torch.manual_seed(args.seed)
     if args.pair_generic and not (args.generic and args.pairs):
@@ -500,6 +513,8 @@ def train(args):
     if (args.family_changes or args.faint_pairs or args.hand_weight or args.growth_pairs) and not args.pairs:
         raise SystemExit("--family-changes, --faint-pairs, --hand-weight and --growth-pairs need --pairs N > 0 "
                          "(they join the direction loss's pairs)")
+    if args.stretch_off and not args.pairs:
+        raise SystemExit("--stretch-off needs --pairs N > 0 (its stretches are pairs)")
     if (args.hand_keep or args.hand_text != "both" or args.hand_unsized or args.hand_own) and not args.hand_weight:
         raise SystemExit("--hand-keep, --hand-text, --hand-unsized and --hand-own need --hand-weight W > 0 "
                          "(they change the hand loss)")
@@ -526,6 +541,10 @@ def train(args):
         if args.hand_weight and not len(hand_pairs):
             raise SystemExit("--hand-weight needs twisted pairs: none of the pairs has a twisted caption"
                              + (" without a size (--hand-unsized)" if args.hand_unsized else ""))
+        stretch_pairs, stretch_twist = stretch_twist_rows(train_c, pairs["labels"])
+        if args.stretch_off and not len(stretch_pairs):
+            raise SystemExit("--stretch-off needs stretched pairs of a family whose 'a twisted X' is trained on: "
+                             "none of the pairs is one")
         if args.growth_pairs:  # one shape at two sizes in its framed views: a change of no attribute
             growth, cached = _load_or_render_growth(args, train_c)
             reused += ["growth pairs"] if cached else []
@@ -590,6 +609,10 @@ def train(args):
                 x = torch.cat([x, to_batch(pairs["plain"][hi]).flip(-1), to_batch(pairs["attributed"][hi]).flip(-1)])
                 if args.hand_own:  # the same pairs unmirrored, after the mirrored ones
                     x = torch.cat([x, to_batch(pairs["plain"][hi]), to_batch(pairs["attributed"][hi])])
+            if args.stretch_off:  # stretches, whose change is held off their family's twist direction
+                si = rng.integers(len(stretch_pairs), size=max(1, args.pair_batch // 2))
+                x = torch.cat([x, to_batch(pairs["plain"][stretch_pairs[si]]),
+                               to_batch(pairs["attributed"][stretch_pairs[si]])])
             if growth is not None:  # last in the batch, after the hand loss's mirrored pairs
                 gi = rng.integers(len(growth["labels"]), size=max(1, args.pair_batch // 2))
                 x = torch.cat([x, to_batch(growth["plain"][gi]), to_batch(growth["attributed"][gi])])
@@ -622,6 +645,11 @@ def train(args):
                 dirs = torch.cat([dirs, F.normalize(txt_raw[change_rows] - txt_raw[first["sphere"]], dim=-1)])
             loss_dir = direction_loss(change, dirs, pair_target[pi], dir_scale.exp(), both=args.direction_both)
             loss = loss + args.direction_weight * loss_dir
+            if args.stretch_off:  # after the hand loss's images (2 or, with --hand-own, 4 per hand pair)
+                S, s0 = len(si), n0 + 2 * P + (len(hi) * (4 if args.hand_own else 2) if args.hand_weight else 0)
+                stretch_change = img_raw[s0 + S:s0 + 2 * S] - img_raw[s0:s0 + S]
+                loss_off = hold_off_loss(stretch_change, dirs, dir_pos[torch.as_tensor(stretch_twist[si])])
+                loss = loss + args.stretch_off * loss_off
             if growth is not None:
                 G = len(gi)
                 loss_growth = growth_loss(img_raw[len(img_raw) - G:] - img_raw[len(img_raw) - 2 * G:len(img_raw) - G], change)
@@ -656,6 +684,8 @@ def train(args):
                 curve[-1]["direction_loss"] = round(float(loss_dir.detach()), 4)
             if args.hand_weight:
                 curve[-1]["hand_loss"] = round(float(loss_hand.detach()), 4)
+            if args.stretch_off:
+                curve[-1]["stretch_off_loss"] = round(float(loss_off.detach()), 4)
             if growth is not None:
                 curve[-1]["growth_loss"] = round(float(loss_growth.detach()), 4)
             bar.set_postfix(loss=f"{float(loss.detach()):.3f}", acc=f"{acc:.2f}")
@@ -749,7 +779,7 @@ def _command(settings: dict) -> str:
     for k, v in settings.items():
         if k in ("cache", "threads", "out", "report_only", "reference_meshes") or v is None or v is False \
                 or (k in ("objects", "held_out_objects", "generic", "pairs", "pair_mild", "pair_generic",
-                          "family_changes", "faint_pairs", "hand_weight", "growth_pairs") and not v) \
+                          "family_changes", "faint_pairs", "hand_weight", "growth_pairs", "stretch_off") and not v) \
                 or (k == "growth_weight" and not settings.get("growth_pairs")) \
                 or (k == "change_mild" and not settings.get("family_changes")) \
                 or (k == "hand_text" and (v == "both" or not settings.get("hand_weight"))) \
@@ -917,6 +947,9 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
                    "none": "; the hand loss moved the image tower only (its text changes held fixed)"}
                   .get(settings.get("hand_text", "both"), ""))
                if settings.get("hand_weight") else "")
+            + (f"; each step's stretched pairs were held at a zero cosine to their family's twist text change "
+               f"(`directions.hold_off_loss`, weight {settings['stretch_off']:g}), so that a stretch buys no twist"
+               if settings.get("stretch_off") else "")
             + (f"; {settings['growth_pairs']} more pairs were one shape smaller and at full size in its framed "
                "views (a mesh a run grows, its source smaller), whose image change was held small against the "
                f"attribute pairs' (`directions.growth_loss`, weight {settings['growth_weight']:g}), so that growing "
@@ -1068,6 +1101,10 @@ def main():
                    help="with --hand-weight, the same twisted pairs unmirrored too, whose image change the loss "
                         "points along their text change as much as it points the mirrored one against it "
                         "(directions.hand_loss's own_change)")
+    p.add_argument("--stretch-off", type=float, default=0.0, metavar="W",
+                   help="weight of a loss that holds each stretched pair's image change ('a tall vase') at a zero "
+                        "cosine to its family's twist text change ('a twisted vase'), so that a run asked for a "
+                        "twist cannot buy it by stretching (directions.hold_off_loss; needs --pairs; 0: off)")
     p.add_argument("--growth-pairs", type=int, default=0, metavar="N",
                    help="N pairs of one shape smaller and at full size in its framed views (a run that grows its "
                         "mesh sees its source smaller), whose image change is held small against the attribute "
