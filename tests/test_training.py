@@ -157,6 +157,13 @@ def test_a_hand_option_without_the_hand_loss_is_refused_in_one_line(tmp_path, fl
     assert not (tmp_path / "bundled.safetensors").exists()
 
 
+def test_stretch_off_without_pairs_is_refused_in_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "2", "--stretch-off", "1",
+                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode != 0 and proc.stderr.strip() == "--stretch-off needs --pairs N > 0 (its stretches are pairs)"
+    assert not (tmp_path / "bundled.safetensors").exists()
+
+
 def test_stretched_pairs_are_held_off_their_own_familys_unsized_twist():
     """``--stretch-off``'s pairs: sizes without a modifier, each with its family's "a twisted X";
     a family without one (or without its plain caption) has none."""
