@@ -5,9 +5,11 @@
 
 The unit sphere (or ``--mesh``, normalised as a run normalises it, y up) stretched along y by s
 (s < 1 flatter, s > 1 taller), twisted about y by a degrees from bottom to top, and grown by g in
-every direction (framed views of a grown mesh show it as before, and the plain one smaller), is
+every direction (framed views show a grown mesh as before, and its plain shape is framed to its own
+size, so its directional column is about 0; before runs framed the source to its own size, the
+plain shape looked smaller, and "a twisted chair" scored a grown chair1 0.116), is
 rendered from the demo preset's cameras (framed to the deformed shape, half of them from below and
-upside down),
+upside down; the plain shape framed to its own size, as a run frames its source),
 and for the sphere also blended towards the cube (the demo's "a cube" from "a sphere"),
 and for each prompt the two CLIP terms of ``guidance.losses`` are scored as a run scores them: the
 cosine of the views to the prompt, and the directional cosine of the image change (against the
@@ -31,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from mideform.geometry import load_mesh, normalize
 from mideform.geometry.shapes import icosphere
 from mideform.guidance.losses import clip_loss, delta_clip_loss
-from mideform.render.cameras import sample_cameras
+from mideform.render.cameras import sample_cameras, scaled
 from mideform.render.colour import linear_to_srgb
 from mideform.render.renderer import Renderer
 from training.families import _base, twist_about_y
@@ -39,7 +41,7 @@ from training.families import _base, twist_about_y
 STRETCH = (0.6, 0.8, 0.9, 1.1, 1.25, 1.6)
 TWIST = (30, 60, 120)  # degrees from bottom to top
 CUBE = (0.25, 0.5, 0.75)  # blend from the sphere to its projection onto the cube
-GROW = (1.2,)  # the whole shape scaled: no attribute changes, but a run's framed views see the source shrink
+GROW = (1.2,)  # the whole shape scaled: no attribute changes, so its directional column should be about 0
 
 
 def embed(enc, renderer, V: np.ndarray, cams, seed: int) -> torch.Tensor:
@@ -69,7 +71,8 @@ def probe(enc, views: int, res: int, P: np.ndarray, F0: np.ndarray, noun: str, s
     for name, V in shapes:
         extent = float(np.abs(V).max())
         cams = sample_cameras(np.random.default_rng(seed), views, extent=extent, framed=True, flip=0.5)
-        img, src = embed(enc, renderer, V, cams, seed), embed(enc, renderer, P, cams, seed)
+        own = [scaled(c, float(np.abs(P).max()) / extent) for c in cams]  # the plain framed to its own size, as a run's
+        img, src = embed(enc, renderer, V, cams, seed), embed(enc, renderer, P, own, seed)
         row = {"deformation": name}
         for p in prompts:
             row[f"cos '{p}'"] = float(-clip_loss(F.normalize(img, dim=-1), F.normalize(text[p], dim=-1)))

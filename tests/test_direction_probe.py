@@ -38,14 +38,19 @@ def test_the_table_is_the_mean_of_its_camera_seeds_with_signed_twists(direction_
     assert float(row.strip("|").split("|")[col]) == pytest.approx(mean, abs=1e-4)
 
 
-def test_a_grown_shape_looks_as_before_and_its_source_smaller(direction_probe):
+def test_a_grown_shape_and_its_plain_shape_look_alike_as_a_run_frames_them(direction_probe):
     """Framed views of the whole shape grown ×1.2 show it as they show the plain shape (every cosine
-    the same), while the plain shape from those views is smaller: the directional terms see a change."""
+    the same), and the plain shape framed to its own size, as a run frames its source, looks as the
+    grown one does: no directional term sees a change (before runs did that, "a twisted chair"
+    scored a grown chair1 0.116)."""
     from mideform.geometry.shapes import icosphere
     from mideform.guidance.encoders import load_encoder
 
     P, F0 = icosphere(3)
-    plain, grown = direction_probe.probe(load_encoder("bundled"), 2, 32, P, F0, "sphere", 1, (), (0,), (1.2,))[:2]
+    stretched, plain, grown = direction_probe.probe(load_encoder("bundled"), 2, 32, P, F0, "sphere", 1, (1.25,), (0,),
+                                                    (1.2,))[:3]
+    assert stretched["deformation"] == "×1.25" and plain["deformation"] == "0°"
     assert grown["deformation"] == "grown ×1.2"
     assert all(grown[k] == pytest.approx(plain[k], abs=1e-4) for k in plain if k.startswith("cos"))
-    assert max(abs(v) for k, v in grown.items() if k.startswith("dir")) > 0.05
+    assert max(abs(v) for k, v in grown.items() if k.startswith("dir")) < 0.01
+    assert max(abs(v) for k, v in stretched.items() if k.startswith("dir")) > 0.05  # a real change is seen

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from mideform.render.backgrounds import KINDS, random_background
-from mideform.render.cameras import Camera, fixed_cameras, sample_cameras
+from mideform.render.cameras import Camera, fixed_cameras, sample_cameras, scaled
 from mideform.render.renderer import Renderer, SceneError
 from mideform.geometry.shapes import icosphere
 
@@ -82,6 +82,18 @@ def test_render_is_deterministic_and_shows_background(sphere):
     assert corner[1] > 0.9 and corner[0] < 0.05 and corner[2] < 0.05
     centre = a[RES // 2, RES // 2]
     assert abs(float(centre[0]) - float(centre[2])) < 0.05 and float(centre.mean()) > 0.1  # grey mesh
+
+
+def test_a_scaled_camera_sees_a_mesh_as_the_camera_sees_it_shrunk(sphere):
+    V, F = sphere
+    r = Renderer(V, F, res=RES, spp=4)
+    bg = random_background(np.random.default_rng(0), None, (64, 128))
+    cam = Camera(20.0, 40.0, 3.0, 45.0, light_dir=(-0.3, -0.3, -0.9), target=(0.1, -0.2, 0.0))
+    Vt = torch.tensor(V, dtype=torch.float32)
+    big = r.render(1.5 * Vt, scaled(cam, 1.5), bg, seed=2)
+    assert scaled(cam, 1.5).distance == 4.5 and scaled(cam, 1.5).target == (0.15000000000000002, -0.30000000000000004, 0.0)
+    assert float((big - r.render(Vt, cam, bg, seed=2)).abs().max()) < 1e-3
+    assert float((big - r.render(1.5 * Vt, cam, bg, seed=2)).abs().mean()) > 0.02  # unscaled, it looks bigger
 
 
 def test_visibility_and_projection(sphere):

@@ -211,6 +211,18 @@ def test_views_are_a_function_of_config_iteration_and_extent():
     assert iteration_views(cfg, 3, 2.0).cameras[0].distance > a.cameras[0].distance
 
 
+def test_framed_views_frame_the_source_to_its_own_size_and_reference_views_share_the_cameras():
+    from mideform.config import DeformConfig
+    from mideform.optimize.views import iteration_views
+
+    framed = iteration_views(DeformConfig(views=4, cameras="framed"), 3, 1.5, source_extent=1.0)
+    assert [s.distance for s in framed.source_cameras] == pytest.approx([c.distance / 1.5 for c in framed.cameras])
+    assert [(s.elevation, s.azimuth, s.fov, s.light_dir) for s in framed.source_cameras] == \
+        [(c.elevation, c.azimuth, c.fov, c.light_dir) for c in framed.cameras]
+    assert iteration_views(DeformConfig(views=4, cameras="framed"), 3, 1.0, source_extent=1.0).source_cameras is None
+    assert iteration_views(DeformConfig(views=4, cameras="reference"), 3, 1.5, source_extent=1.0).source_cameras is None
+
+
 def test_ablations_run(tmp_path, mesh_with_unreferenced):
     s = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "v", param="vertices", vc=False, images=False, **TINY)
     assert "view_consistency" not in s["final_losses"] and s["final_losses"]["identity"] > 0
@@ -535,3 +547,30 @@ def test_silhouette_views_are_a_weighted_random_share_drawn_last():
     assert len(chosen) > 3  # a different share each iteration
     odd = iteration_views(DeformConfig(views=6, silhouette_views=0.25), 0, 1.0).silhouette_weights
     assert sorted(odd) == [0.0] * 4 + [3.0] * 2  # ceil(1.5) = 2 views
+
+
+def test_growing_a_framed_runs_mesh_changes_none_of_the_images_its_directional_loss_compares(monkeypatch):
+    import torch
+
+    from mideform.config import resolve_config
+    from mideform.geometry.shapes import icosphere
+    from mideform.guidance.encoders import load_encoder
+    from mideform.optimize import deformation
+
+    V, F = icosphere(2)
+    real, seen = deformation.render_views, {}
+
+    def watch(renderer, V, *args, **kw):  # the real render, kept for the test to compare
+        images = real(renderer, V, *args, **kw)
+        seen["source" if renderer is d.source_renderer else "mesh"] = images.detach()
+        return images
+
+    monkeypatch.setattr(deformation, "render_views", watch)
+    for cameras, unchanged in (("framed", True), ("reference", False)):
+        cfg = resolve_config("tiny", prompt="a cube", base_prompt="a sphere", cameras=cameras, views=2, vc=False)
+        d = Deformation(V, F, cfg, load_encoder("tiny"))
+        with torch.no_grad():
+            d.param.parameter.mul_(1.3)  # every Jacobian ×1.3: the sphere grown 1.3 times
+        d.step(0)
+        change = float((seen["mesh"] - seen["source"]).abs().mean())
+        assert (change < 1e-3) == unchanged, (cameras, change)

@@ -3,7 +3,7 @@
 ``Deformation`` holds what a run keeps between iterations: the parameterisation (prefactored
 Poisson system and the parameter), the scene, the encoder with its text embeddings, the
 optimiser and the step size (halved at each rollback). ``Deformation.step(t)`` does one
-iteration with the views ``iteration_views(config, t, extent)``; the chain rule from the loss
+iteration with the views ``iteration_views(config, t, extent, source_extent)``; the chain rule from the loss
 to the parameter is one ``loss.backward()``, through ``render_views``' Mitsuba adjoint and the
 Poisson solve's prefactored backward.
 """
@@ -116,6 +116,7 @@ class Deformation:
         self.device = dev = torch.device(self.device_name)
         self.precision = encoder_precision(cfg.precision, self.device_name)
         self.V0 = torch.tensor(np.asarray(V), dtype=torch.float32, device=dev)
+        self.source_extent = float((self.V0.max(0).values - self.V0.min(0).values).max()) / 2.0  # as step's extent
         self.F = np.asarray(F, dtype=np.int64)
         self.param = make_parameterization(cfg.param, V, F, constraints, device=dev)
         kw = dict(scene=cfg.scene, res=cfg.res, spp=cfg.spp, sppp=cfg.sppp, device=self.device_name)
@@ -166,7 +167,8 @@ class Deformation:
                               views.silhouette_weights)
         use_delta = bool(self._directional) and cfg.w_delta > 0
         with torch.no_grad():
-            srcs = (render_views(self.source_renderer, self.V0, views.cameras, views.backgrounds, views.seeds)
+            srcs = (render_views(self.source_renderer, self.V0, views.source_cameras or views.cameras, views.backgrounds,
+                                 views.seeds)
                     if use_delta else None)
         timer.lap("render_fwd")
         xin = linear_to_srgb(images.permute(0, 3, 1, 2))  # (b,3,H,W)
@@ -236,7 +238,7 @@ class Deformation:
         timer.lap("poisson")
         Vd = V.detach()
         extent = float((Vd.max(0).values - Vd.min(0).values).max()) / 2.0
-        views = iteration_views(self.cfg, t, extent)
+        views = iteration_views(self.cfg, t, extent, self.source_extent)
         losses = self.losses(V, views, timer)
         weights = loss_weights(self.cfg)
         total = sum(weights[k] * v for k, v in losses.items())

@@ -1,4 +1,4 @@
-"""The random views of one iteration, as a pure function of (config, iteration, extent).
+"""The random views of one iteration, as a pure function of (config, iteration, extent, source extent).
 
 Every iteration draws its cameras, backgrounds, Mitsuba seeds and view-consistency selection
 from ``default_rng([seed, t])`` in that order, so a run is reproducible and a resumed run sees
@@ -13,7 +13,7 @@ import numpy as np
 from ..config import DeformConfig
 from ..guidance.losses import close_view_pairs
 from ..render.backgrounds import random_background
-from ..render.cameras import Camera, sample_cameras
+from ..render.cameras import Camera, sample_cameras, scaled
 from ..render.renderer import BACKGROUND_SIZE
 
 __all__ = ["Views", "iteration_views", "vc_active", "location_limit"]
@@ -28,6 +28,7 @@ class Views:
     iteration); vc_pairs : pairs (i, j) of positions in ``vc_views`` to compare.
     silhouette_weights : None (every view gets its silhouette derivative), or per view the weight
     of its silhouette derivative: views/chosen on the chosen ones, 0 on the rest.
+    source_cameras : the cameras the source is seen through for the directional loss (None: ``cameras``).
     """
 
     cameras: tuple[Camera, ...]
@@ -36,6 +37,7 @@ class Views:
     vc_views: tuple[int, ...] = ()
     vc_pairs: tuple[tuple[int, int], ...] = ()
     silhouette_weights: tuple[float, ...] | None = None
+    source_cameras: tuple[Camera, ...] | None = None
 
     def __len__(self) -> int:
         return len(self.cameras)
@@ -52,8 +54,16 @@ def vc_active(cfg: DeformConfig, t: int) -> bool:
     return cfg.vc and cfg.beta > 0 and cfg.views >= 2 and t % cfg.vc_every == 0
 
 
-def iteration_views(cfg: DeformConfig, t: int, extent: float) -> Views:
-    """The views of iteration t of a run with settings ``cfg``; extent : the mesh's half size now."""
+def iteration_views(cfg: DeformConfig, t: int, extent: float, source_extent: float | None = None) -> Views:
+    """The views of iteration t of a run with settings ``cfg``; extent : the mesh's half size now;
+    source_extent : the source's (None: the same).
+
+    Framed cameras frame the mesh as it is now; the source, which the directional loss compares it
+    with, is framed to its own size (``source_cameras``: the same views scaled by source_extent /
+    extent), as the bundled encoder's training pairs are, each shape normalised. Seen through the
+    current mesh's cameras instead, a grown mesh's source looks smaller, an image change no training
+    pair has, which the shipped model scored on some text changes (a chair grown ×1.2: 0.116 on
+    "a twisted chair"'s, three times a 30° twist). The reference's cameras stay shared, as there."""
     rng = np.random.default_rng([cfg.seed, t])
     cams = sample_cameras(rng, cfg.views, extent=extent, framed=cfg.cameras == "framed",
                           elev_beta=cfg.elev_beta, flip=cfg.flip_views, light_spread=cfg.light_spread,
@@ -61,7 +71,10 @@ def iteration_views(cfg: DeformConfig, t: int, extent: float) -> Views:
     bgs = tuple(random_background(rng, None, BACKGROUND_SIZE) for _ in cams)
     seeds = tuple(int(x) for x in rng.integers(0, 2**31 - 2, size=len(cams)))
     sel, pairs = _vc_selection(cams, cfg.vc_views, rng) if vc_active(cfg, t) else ((), ())
-    return Views(tuple(cams), bgs, seeds, tuple(sel), tuple(pairs), _silhouette_weights(len(cams), cfg.silhouette_views, rng))
+    own = cfg.cameras == "framed" and source_extent is not None and source_extent != extent
+    src = tuple(scaled(c, source_extent / extent) for c in cams) if own else None
+    return Views(tuple(cams), bgs, seeds, tuple(sel), tuple(pairs), _silhouette_weights(len(cams), cfg.silhouette_views, rng),
+                 src)
 
 
 def _silhouette_weights(k: int, share: float, rng: np.random.Generator):

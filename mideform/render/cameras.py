@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
-__all__ = ["Camera", "sample_cameras", "fixed_cameras", "FIXED_VIEWS", "look_at", "framing_distance", "with_key_light",
+__all__ = ["Camera", "sample_cameras", "fixed_cameras", "FIXED_VIEWS", "look_at", "framing_distance", "scaled", "with_key_light",
            "FRAMED_MARGIN", "REFERENCE_ELEV_BETA"]
 
 
@@ -160,6 +160,13 @@ def sample_cameras(
         offsets = rng.uniform(-location_limit, location_limit, size=(len(cams), 2))
         cams = [replace(c, target=(-float(dx), -float(dy), 0.0)) for c, (dx, dy) in zip(cams, offsets)]
     return cams
+
+
+def scaled(camera: Camera, factor: float) -> Camera:
+    """``camera`` with its position and target scaled about the origin by ``factor``: a mesh V (n,3)
+    seen through it renders as V / factor does through ``camera`` (the light and the background
+    are at infinity). Framed cameras frame a shape of half size e·factor as ``camera`` frames e."""
+    return replace(camera, distance=camera.distance * factor, target=tuple(float(factor * x) for x in camera.target))
 
 
 FIXED_VIEWS = {"front": (0.0, 0.0), "side": (0.0, 90.0), "back": (0.0, 180.0), "top": (90.0, 0.0),
