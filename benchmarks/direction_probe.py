@@ -68,10 +68,11 @@ def probe(enc, views: int, res: int, P: np.ndarray, F0: np.ndarray, noun: str, s
     if noun == "sphere":
         on_cube = _base("box", P / np.linalg.norm(P, axis=1, keepdims=True))  # each point pushed out onto the cube
         shapes += [(f"cube {t:.0%}", (1 - t) * P + t * on_cube) for t in CUBE]
+    plain_extent = float(np.abs(P).max())
     for name, V in shapes:
         extent = float(np.abs(V).max())
         cams = sample_cameras(np.random.default_rng(seed), views, extent=extent, framed=True, flip=0.5)
-        own = [scaled(c, float(np.abs(P).max()) / extent) for c in cams]  # the plain framed to its own size, as a run's
+        own = [scaled(c, plain_extent / extent) for c in cams]  # the plain framed to its own size, as a run's
         img, src = embed(enc, renderer, V, cams, seed), embed(enc, renderer, P, own, seed)
         row = {"deformation": name}
         for p in prompts:

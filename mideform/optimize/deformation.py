@@ -38,6 +38,12 @@ from .views import Views, iteration_views
 
 __all__ = ["Deformation", "StepResult", "STAGES", "encoder_precision"]
 
+
+def _half_size(V: torch.Tensor) -> float:
+    """Half the longest side of the bounding box of V (n,3): the extent that frames the views."""
+    return float((V.max(0).values - V.min(0).values).max()) / 2.0
+
+
 STAGES = ("poisson", "render_fwd", "render_bwd", "encoder_fwd", "encoder_bwd", "vc_features", "optimizer", "other")
 
 
@@ -116,7 +122,7 @@ class Deformation:
         self.device = dev = torch.device(self.device_name)
         self.precision = encoder_precision(cfg.precision, self.device_name)
         self.V0 = torch.tensor(np.asarray(V), dtype=torch.float32, device=dev)
-        self.source_extent = float((self.V0.max(0).values - self.V0.min(0).values).max()) / 2.0  # as step's extent
+        self.source_extent = _half_size(self.V0)
         self.F = np.asarray(F, dtype=np.int64)
         self.param = make_parameterization(cfg.param, V, F, constraints, device=dev)
         kw = dict(scene=cfg.scene, res=cfg.res, spp=cfg.spp, sppp=cfg.sppp, device=self.device_name)
@@ -237,7 +243,7 @@ class Deformation:
         V = self.vertices()
         timer.lap("poisson")
         Vd = V.detach()
-        extent = float((Vd.max(0).values - Vd.min(0).values).max()) / 2.0
+        extent = _half_size(Vd)
         views = iteration_views(self.cfg, t, extent, self.source_extent)
         losses = self.losses(V, views, timer)
         weights = loss_weights(self.cfg)
