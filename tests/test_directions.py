@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 import torch
 
-from training.directions import (direction_loss, direction_retrieval, growth_loss, hand_loss, hold_off_loss, plain_index,
-                                 text_directions)
+from training.directions import (direction_loss, direction_retrieval, growth_loss, hand_loss, hold_off_loss,
+                                 opposite_loss, plain_index, text_directions)
 from training.families import caption
 
 
@@ -77,6 +77,20 @@ def test_hold_off_loss_is_the_mean_squared_cosine_to_the_direction_held_off():
     # along it or against it costs alike: a stretch must not point against the twist either
     assert hold_off_loss(torch.tensor([[0.0, 3.0], [0.0, -1.0]]), dirs, rows).item() == pytest.approx(1.0)
     assert hold_off_loss(torch.tensor([[1.0, 1.0], [0.0, 2.0]]), dirs, rows).item() == pytest.approx(0.75)
+
+
+def test_opposite_loss_is_zero_once_opposite_text_changes_are_margin_apart():
+    s = 0.5 ** 0.5
+    dirs = torch.tensor([[1.0, 0.0], [s, s], [-1.0, 0.0], [0.0, 1.0]])
+    first, second = torch.tensor([0, 0]), torch.tensor([1, 2])
+    # cosines 0.71 and −1 at margin 0.5: (0.71 + 0.5)² and nothing
+    assert opposite_loss(dirs, first, second, 0.5).item() == pytest.approx((s + 0.5) ** 2 / 2)
+    assert opposite_loss(dirs, torch.tensor([0, 2]), torch.tensor([2, 0]), 0.5).item() == 0.0
+    # orthogonal changes are not yet apart: cosine 0 costs the margin squared
+    assert opposite_loss(dirs, torch.tensor([0]), torch.tensor([3]), 0.5).item() == pytest.approx(0.25)
+    d = dirs.clone().requires_grad_(True)
+    opposite_loss(d, torch.tensor([0]), torch.tensor([1]), 0.5).backward()
+    assert d.grad[1, 0] > 0  # descending turns the second change away from the first
 
 
 def test_fixed_plain_directions_move_the_attributed_captions_only():

@@ -177,6 +177,27 @@ def test_stretched_pairs_are_held_off_their_own_familys_unsized_twist():
     assert pairs.tolist() == [0, 4] and rows.tolist() == [1, 1]
 
 
+def test_opposite_rows_pair_each_nouns_tall_caption_with_its_flat_and_wide_ones():
+    """``--opposite-sizes``' rows: "a tall X" against "a flat X" and "a wide X", each from "an X";
+    a noun without its plain caption has none, and a flat cylinder is a disc, not a flat cylinder."""
+    from training.train_bundled import opposite_rows
+    caps = ["a vase", "a tall vase", "a flat vase", "a wide vase", "a tall twisted vase", "a tall cup", "a flat cup",
+            "a cylinder", "a tall cylinder", "a wide cylinder", "a disc", "an object", "a tall object", "a flat object"]
+    rows, plain, pairs = opposite_rows(caps)
+    named = sorted((caps[rows[a]], caps[rows[b]], caps[plain[a]]) for a, b in pairs)
+    assert named == [("a tall cylinder", "a wide cylinder", "a cylinder"), ("a tall object", "a flat object", "an object"),
+                     ("a tall vase", "a flat vase", "a vase"), ("a tall vase", "a wide vase", "a vase")]
+    assert all(plain[a] == plain[b] for a, b in pairs) and len(set(rows.tolist())) == len(rows)
+
+
+def test_opposite_sizes_without_pairs_is_refused_in_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "2", "--opposite-sizes", "1",
+                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode != 0 and proc.stderr.strip() == ("--opposite-sizes needs --pairs N > 0 (it shapes the "
+                                                            "direction loss's text changes)")
+    assert not (tmp_path / "bundled.safetensors").exists()
+
+
 def test_unsized_hand_pairs_are_the_twists_without_a_size():
     """A mirror reverses a twist, not a stretch: ``--hand-unsized`` mirrors "a twisted box" only,
     not "a tall twisted box", and --hand-keep's other pairs are the untwisted ones either way."""

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["plain_combos", "plain_index", "text_directions", "direction_logits", "direction_loss", "hand_loss", "hold_off_loss", "growth_loss", "pair_batch",
+__all__ = ["plain_combos", "plain_index", "text_directions", "direction_logits", "direction_loss", "hand_loss", "hold_off_loss", "opposite_loss", "growth_loss", "pair_batch",
            "direction_retrieval"]
 
 
@@ -120,6 +120,22 @@ def hold_off_loss(image_change: torch.Tensor, directions: torch.Tensor, rows: to
     either sign (a stretch pointed against "twisted" would make twisted runs flatten instead)."""
     cos = direction_logits(image_change, directions)[torch.arange(len(rows)), rows]
     return cos.pow(2).mean()
+
+
+def opposite_loss(directions: torch.Tensor, first: torch.Tensor, second: torch.Tensor, margin: float) -> torch.Tensor:
+    """Mean squared hinge max(0, cos + ``margin``) of the text changes (rows ``first`` and ``second``
+    (Q,) of unit ``directions`` (k,d)) of opposite sizes of one noun, "a tall vase" and "a flat
+    vase" from "a vase": 0 once each pair's cosine is at most −``margin``.
+
+    What it is for: the shipped model's "a flat vase" text change has a cosine of +0.18 with "a tall
+    vase"'s (+0.27 for the sphere), so a stretch scores on "flat" through its large score on
+    "tall", and vase1 stretched ×1.1 scored +0.029 on "a flat vase"'s direction, as much as ×0.9
+    (+0.030): a run asked to flatten starts by going either way. With that shared part taken out
+    (the flat change made orthogonal to the tall one) the same renders score +0.082 and −0.022 (stage
+    14 of ``benchmarks/results/objects_directions.md``). A text change depends on no mesh, so what
+    this loss teaches carries over to meshes the model never saw, unlike a loss on training renders."""
+    cos = (directions[first] * directions[second]).sum(-1)
+    return F.relu(cos + margin).pow(2).mean()
 
 
 def growth_loss(growth_change: torch.Tensor, attribute_change: torch.Tensor) -> torch.Tensor:

@@ -52,6 +52,7 @@ from mideform.geometry.shapes import icosphere
 from training.families import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
                                CHANGE_FAMILIES, _roundness, attributed_shape, caption, sphere_to, torus)
 from training.directions import (direction_logits, direction_loss, direction_retrieval, growth_loss, hand_loss,
+                                 opposite_loss,
                                  hold_off_loss,
                                  pair_batch, plain_combos, plain_index, text_directions)
 from training.objects import OBJECTS, SPOT, attribute_mesh, attributed_object, object_mesh
@@ -506,6 +507,30 @@ def stretch_twist_rows(combos, labels: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return keep, combo_row[labels[keep]]
 
 
+OPPOSITE_SIZES = (("tall", "flat"), ("tall", "wide"))  # framed, a flat or a wide shape is a short one
+
+
+def opposite_rows(captions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(attributed (A,), plain (A,), pairs (Q,2)): for every noun (the families and the generic
+    "object") whose captions of both sizes of an ``OPPOSITE_SIZES`` pair and whose plain caption
+    are all in ``captions``, the indices in ``captions`` of "a tall X", "a flat X"… (each once), of
+    their plain caption "an X", and each opposite pair as two rows of those (a flat cylinder is
+    "a disc", so it has no "flat" row)."""
+    index = {c: i for i, c in enumerate(captions)}
+    rows, pairs = {}, []
+    for noun in ALL_FAMILIES:
+        plain = index.get(caption(noun))
+        for a, b in OPPOSITE_SIZES:
+            ia, ib = index.get(caption(noun, a)), index.get(caption(noun, b))
+            if plain is None or ia is None or ib is None or caption(noun, b).split()[-1] != noun:
+                continue
+            for i in (ia, ib):
+                rows.setdefault(i, (len(rows), plain))
+            pairs.append((rows[ia][0], rows[ib][0]))
+    order = sorted(rows, key=lambda i: rows[i][0])
+    return np.array(order, dtype=np.int64), np.array([rows[i][1] for i in order], dtype=np.int64), np.array(pairs, dtype=np.int64).reshape(-1, 2)
+
+
 def train(args):
     torch.manual_seed(args.seed)
     if args.pair_generic and not (args.generic and args.pairs):
@@ -513,6 +538,8 @@ def train(args):
     if (args.family_changes or args.faint_pairs or args.hand_weight or args.growth_pairs) and not args.pairs:
         raise SystemExit("--family-changes, --faint-pairs, --hand-weight and --growth-pairs need --pairs N > 0 "
                          "(they join the direction loss's pairs)")
+    if args.opposite_sizes and not args.pairs:
+        raise SystemExit("--opposite-sizes needs --pairs N > 0 (it shapes the direction loss's text changes)")
     if args.stretch_off and not args.pairs:
         raise SystemExit("--stretch-off needs --pairs N > 0 (its stretches are pairs)")
     if (args.hand_keep or args.hand_text != "both" or args.hand_unsized or args.hand_own) and not args.hand_weight:
@@ -553,6 +580,10 @@ def train(args):
         gen_rows = sorted(set(generic_of.tolist()) - {gen_plain})
         gen_target = torch.tensor([gen_rows.index(int(generic_of[k])) for k in pairs["labels"]])
     plain_of = plain_index(train_c)
+    opp_rows, opp_plain, opp_pairs = opposite_rows(train_caps)
+    if args.opposite_sizes and not len(opp_pairs):
+        raise SystemExit("--opposite-sizes needs a noun whose 'a tall X', 'a flat X' (or 'a wide X') and 'an X' "
+                         "are all trained on: none is")
     dir_pos = torch.full((len(train_c),), -1, dtype=torch.long)  # combo → its row among the text changes
     dir_pos[torch.as_tensor(np.flatnonzero(plain_of >= 0))] = torch.arange(int((plain_of >= 0).sum()))
     if pairs is not None:
@@ -650,6 +681,11 @@ def train(args):
                 stretch_change = img_raw[s0 + S:s0 + 2 * S] - img_raw[s0:s0 + S]
                 loss_off = hold_off_loss(stretch_change, dirs, dir_pos[torch.as_tensor(stretch_twist[si])])
                 loss = loss + args.stretch_off * loss_off
+            if args.opposite_sizes:  # opposite sizes' text changes pointed apart (directions.opposite_loss)
+                opp_dirs = F.normalize(txt_raw[torch.as_tensor(opp_rows)] - txt_raw[torch.as_tensor(opp_plain)], dim=-1)
+                loss_opp = opposite_loss(opp_dirs, torch.as_tensor(opp_pairs[:, 0]), torch.as_tensor(opp_pairs[:, 1]),
+                                         args.opposite_margin)
+                loss = loss + args.opposite_sizes * loss_opp
             if growth is not None:
                 G = len(gi)
                 loss_growth = growth_loss(img_raw[len(img_raw) - G:] - img_raw[len(img_raw) - 2 * G:len(img_raw) - G], change)
@@ -684,6 +720,8 @@ def train(args):
                 curve[-1]["direction_loss"] = round(float(loss_dir.detach()), 4)
             if args.hand_weight:
                 curve[-1]["hand_loss"] = round(float(loss_hand.detach()), 4)
+            if args.opposite_sizes:
+                curve[-1]["opposite_loss"] = round(float(loss_opp.detach()), 4)
             if args.stretch_off:
                 curve[-1]["stretch_off_loss"] = round(float(loss_off.detach()), 4)
             if growth is not None:
@@ -779,8 +817,10 @@ def _command(settings: dict) -> str:
     for k, v in settings.items():
         if k in ("cache", "threads", "out", "report_only", "reference_meshes") or v is None or v is False \
                 or (k in ("objects", "held_out_objects", "generic", "pairs", "pair_mild", "pair_generic",
-                          "family_changes", "faint_pairs", "hand_weight", "growth_pairs", "stretch_off") and not v) \
+                          "family_changes", "faint_pairs", "hand_weight", "growth_pairs", "stretch_off", "opposite_sizes")
+                    and not v) \
                 or (k == "growth_weight" and not settings.get("growth_pairs")) \
+                or (k == "opposite_margin" and not settings.get("opposite_sizes")) \
                 or (k == "change_mild" and not settings.get("family_changes")) \
                 or (k == "hand_text" and (v == "both" or not settings.get("hand_weight"))) \
                 or (k in ("pair_batch", "direction_weight", "direction_both") and not settings.get("pairs")):
@@ -950,6 +990,10 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
             + (f"; each step's stretched pairs were held at a zero cosine to their family's twist text change "
                f"(`directions.hold_off_loss`, weight {settings['stretch_off']:g}), so that a stretch buys no twist"
                if settings.get("stretch_off") else "")
+            + (f"; the text changes of opposite sizes of each noun (\"a tall X\" against \"a flat X\" and \"a wide X\", "
+               f"from \"an X\") were held at a cosine of at most −{settings.get('opposite_margin', 0.5):g} "
+               f"(`directions.opposite_loss`, weight {settings['opposite_sizes']:g}), so that a stretch scores "
+               "against \"flat\"" if settings.get("opposite_sizes") else "")
             + (f"; {settings['growth_pairs']} more pairs were one shape smaller and at full size in its framed "
                "views (a mesh a run grows, its source smaller), whose image change was held small against the "
                f"attribute pairs' (`directions.growth_loss`, weight {settings['growth_weight']:g}), so that growing "
@@ -1105,6 +1149,11 @@ def main():
                    help="weight of a loss that holds each stretched pair's image change ('a tall vase') at a zero "
                         "cosine to its family's twist text change ('a twisted vase'), so that a run asked for a "
                         "twist cannot buy it by stretching (directions.hold_off_loss; needs --pairs; 0: off)")
+    p.add_argument("--opposite-sizes", type=float, default=0.0, metavar="W",
+                   help="weight of a loss pointing the text changes of opposite sizes of a noun apart, 'a tall X' "
+                        "against 'a flat X' and 'a wide X' (directions.opposite_loss); needs --pairs; 0: off")
+    p.add_argument("--opposite-margin", type=float, default=0.5, metavar="M",
+                   help="--opposite-sizes holds each pair's cosine at most -M")
     p.add_argument("--growth-pairs", type=int, default=0, metavar="N",
                    help="N pairs of one shape smaller and at full size in its framed views (a run that grows its "
                         "mesh sees its source smaller), whose image change is held small against the attribute "
