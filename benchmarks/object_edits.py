@@ -1,8 +1,10 @@
 """Attribute edits of real meshes with the bundled encoder, on meshes it never trained on.
 
-    python benchmarks/object_edits.py [--seeds 0 1 2] [--meshes ../shared/meshes] [--only vase1 chair1:twisted …] [--out out/object_edits]
+    python benchmarks/object_edits.py [--seeds 0 1 2] [--views 12] [--meshes ../shared/meshes] [--only vase1 chair1:twisted …] [--out out/object_edits]
 
-``--preset demo`` (200 iterations) from the base prompt "a/an X" to "a tall X", "a flat X",
+``--preset demo`` (200 iterations) with ``--views 12`` (twice the demo's 6: with 6 a run's
+gradient is noisy enough that one seed of "a flat vase" flattens the vase and the next does not,
+``benchmarks/results/objects_directions.md`` stage 14) from the base prompt "a/an X" to "a tall X", "a flat X",
 "a twisted X", on reference meshes of ``../shared/meshes`` (test data only; their licences are not
 all known, and none of them is trained on):
 - vase1 ("a vase") and chair1 ("a chair"): categories the bundled model knows, meshes it never saw;
@@ -38,10 +40,13 @@ def _article(word: str) -> str:
     return "an" if word[0] in "aeiou" else "a"
 
 
-def run_edit(path: Path, noun: str, attr: str, seed: int, out: Path) -> dict:
+VIEWS = 12  # views an iteration (the demo preset's: 6)
+
+
+def run_edit(path: Path, noun: str, attr: str, seed: int, out: Path, views: int = VIEWS) -> dict:
     prompt, base = f"a {attr} {noun}", f"{_article(noun)} {noun}"
     t0 = time.time()
-    deform(path, prompt, base, out, preset="demo", seed=seed, progress=False, images=False, resume=True)
+    deform(path, prompt, base, out, preset="demo", seed=seed, progress=False, images=False, resume=True, views=views)
     src, res = load_mesh(path), load_mesh(out / "result.obj")
     return {"prompt": prompt, "seed": seed, "ratio": aspect_ratio(res.V_file) / aspect_ratio(src.V_file),
             "twist_deg": twist(src.V_file, res.V_file), "time_s": round(time.time() - t0, 1)}
@@ -50,6 +55,7 @@ def run_edit(path: Path, noun: str, attr: str, seed: int, out: Path) -> dict:
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--views", type=int, default=VIEWS, help=f"views an iteration (default {VIEWS}; the demo preset's: 6)")
     p.add_argument("--meshes", default=str(Path(__file__).resolve().parents[2] / "shared" / "meshes"))
     p.add_argument("--only", nargs="+", metavar="MESH[:ATTR]", help="these meshes (vase1) or rows (chair1:twisted) only")
     p.add_argument("--out", default="out/object_edits")
@@ -63,7 +69,7 @@ def main():
     rows = []
     for name, noun, attr in edits:
         for s in args.seeds:
-            r = run_edit(folder / f"{name}.obj", noun, attr, s, Path(args.out) / f"{name}_{attr}_s{s}")
+            r = run_edit(folder / f"{name}.obj", noun, attr, s, Path(args.out) / f"{name}_{attr}_s{s}", args.views)
             r["mesh"] = name
             rows.append(r)
             print(json.dumps(r), flush=True)

@@ -1,6 +1,9 @@
 """The README's object gallery: spot → "a tall cow" and a vase → "a twisted vase", by ``mideform demo --mesh``.
 
-    python scripts/object_gallery.py [--out out/object_gallery] [--seed 0] [--only spot_tall vase_twisted]
+    python scripts/object_gallery.py [--out out/object_gallery] [--seed 0] [--views 12] [--only spot_tall vase_twisted]
+
+With ``--views 12``, as ``benchmarks/object_edits.py`` runs its edits (at the demo preset's 6, a
+real mesh's edit varies more from seed to seed).
 
 Spot is ``training/data/spot.obj`` (CC0). The vase is a procedural one from the held-out end of
 ``training/objects.py``'s parameter ranges (written to OUT/vase.obj), so the picture shows a vase
@@ -31,6 +34,7 @@ def main():
     p.add_argument("--out", default="out/object_gallery")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--iters", type=int, help="iterations (default: the demo preset's 200)")
+    p.add_argument("--views", type=int, default=12, help="views an iteration (default 12; the demo preset's: 6)")
     p.add_argument("--only", nargs="+", choices=("spot_tall", "vase_twisted"), help="these pictures only")
     args = p.parse_args()
     out = Path(args.out)
@@ -42,7 +46,7 @@ def main():
         if args.only and name not in args.only:
             continue
         code = cli(["demo", "--mesh", str(mesh), "--prompt", prompt, "--base-prompt", base, "--seed", str(args.seed),
-                    "--out", str(out / name), "--quiet"] + (["--iters", str(args.iters)] if args.iters else []))
+                    "--views", str(args.views), "--out", str(out / name), "--quiet"] + (["--iters", str(args.iters)] if args.iters else []))
         if code:
             raise SystemExit(code)
         for pic in PICTURES:

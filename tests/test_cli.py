@@ -111,6 +111,7 @@ def test_demo_deforms_a_sphere_offline_and_runs_again(capsys, tmp_path, monkeypa
     assert code == 0
     summary = json.loads(out[: out.rindex("}") + 1])
     assert summary["iterations"] == 2 and summary["encoder"]["name"] == "bundled"
+    assert json.loads((tmp_path / "demo" / "config.json").read_text())["config"]["views"] == 6  # the demo preset's
     for name in ("result.obj", "result_colors.ply", "figures/turntable.gif", "figures/side_by_side.png",
                  "figures/losses.png", "renders/result_front.png"):
         assert (tmp_path / "demo" / name).is_file(), name
@@ -120,7 +121,8 @@ def test_demo_deforms_a_sphere_offline_and_runs_again(capsys, tmp_path, monkeypa
 
 
 def test_demo_deforms_a_given_mesh_and_refuses_a_missing_one(capsys, tmp_path, monkeypatch):
-    """``demo --mesh PATH``: the user's file, read like ``deform`` reads it (here a z-up box with --up +z)."""
+    """``demo --mesh PATH``: the user's file, read like ``deform`` reads it (here a z-up box with --up +z),
+    with its own number of views."""
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     from mideform.geometry.shapes import cube
 
@@ -129,8 +131,9 @@ def test_demo_deforms_a_given_mesh_and_refuses_a_missing_one(capsys, tmp_path, m
     path = tmp_path / "box.obj"
     write_obj(path, V, F)
     code, out, _ = run_cli(capsys, "demo", "--mesh", path, "--up", "+z", "--prompt", "a tall cube",
-                           "--base-prompt", "a cube", "--out", tmp_path / "d", "--iters", "2", "--quiet")
+                           "--base-prompt", "a cube", "--out", tmp_path / "d", "--iters", "2", "--views", "3", "--quiet")
     assert code == 0
+    assert json.loads((tmp_path / "d" / "config.json").read_text())["config"]["views"] == 3
     summary = json.loads(out[: out.rindex("}") + 1])
     assert summary["iterations"] == 2
     result = load_mesh(tmp_path / "d" / "result.obj")
