@@ -52,8 +52,7 @@ from mideform.geometry.shapes import icosphere
 from training.families import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
                                CHANGE_FAMILIES, _roundness, attributed_shape, caption, sphere_to, torus)
 from training.directions import (direction_logits, direction_loss, direction_retrieval, growth_loss, hand_loss,
-                                 opposite_loss,
-                                 hold_off_loss,
+                                 hold_off_loss, opposite_loss,
                                  pair_batch, plain_combos, plain_index, text_directions)
 from training.objects import OBJECTS, SPOT, attribute_mesh, attributed_object, object_mesh
 
@@ -527,8 +526,8 @@ def opposite_rows(captions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             for i in (ia, ib):
                 rows.setdefault(i, (len(rows), plain))
             pairs.append((rows[ia][0], rows[ib][0]))
-    order = sorted(rows, key=lambda i: rows[i][0])
-    return np.array(order, dtype=np.int64), np.array([rows[i][1] for i in order], dtype=np.int64), np.array(pairs, dtype=np.int64).reshape(-1, 2)
+    return (np.array(list(rows), dtype=np.int64), np.array([p for _, p in rows.values()], dtype=np.int64),
+            np.array(pairs, dtype=np.int64).reshape(-1, 2))  # rows: in the order their positions were given
 
 
 def train(args):
@@ -580,7 +579,8 @@ def train(args):
         gen_rows = sorted(set(generic_of.tolist()) - {gen_plain})
         gen_target = torch.tensor([gen_rows.index(int(generic_of[k])) for k in pairs["labels"]])
     plain_of = plain_index(train_c)
-    opp_rows, opp_plain, opp_pairs = opposite_rows(train_caps)
+    if args.opposite_sizes:
+        opp_rows, opp_plain, opp_pairs = opposite_rows(train_caps)
     if args.opposite_sizes and not len(opp_pairs):
         raise SystemExit("--opposite-sizes needs a noun whose 'a tall X', 'a flat X' (or 'a wide X') and 'an X' "
                          "are all trained on: none is")
