@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
-from training.directions import (direction_loss, direction_retrieval, growth_loss, hand_loss, hold_off_loss,
+from training.directions import (contrast_image_loss, contrast_loss, direction_loss, direction_retrieval, growth_loss, hand_loss, hold_off_loss,
                                  opposite_loss, plain_index, text_directions)
 from training.families import caption
 
@@ -91,6 +92,36 @@ def test_opposite_loss_is_zero_once_opposite_text_changes_are_margin_apart():
     d = dirs.clone().requires_grad_(True)
     opposite_loss(d, torch.tensor([0]), torch.tensor([1]), 0.5).backward()
     assert d.grad[1, 0] > 0  # descending turns the second change away from the first
+
+
+def test_contrast_loss_asks_each_text_change_for_its_own_change_of_the_same_object():
+    twist, size = torch.tensor([[1.0, 0.0]]), torch.tensor([[0.0, 1.0]])
+    scale = torch.tensor(10.0)
+    # a flattening that scores on the twist's direction as much as the twist does: log 2 from that side
+    alike = contrast_loss(torch.tensor([[1.0, 1.0]]), torch.tensor([[1.0, 1.0]]), twist, size, scale).item()
+    assert alike == pytest.approx(np.log(2.0))
+    # each change on its own direction only: cosines 1 and 0 each way, so softplus(−10) from both sides
+    apart = contrast_loss(torch.tensor([[2.0, 0.0]]), torch.tensor([[0.0, 3.0]]), twist, size, scale).item()
+    assert apart == pytest.approx(np.log1p(np.exp(-10.0)), rel=1e-2)  # float32
+    swapped = contrast_loss(torch.tensor([[0.0, 3.0]]), torch.tensor([[2.0, 0.0]]), twist, size, scale).item()
+    assert swapped == pytest.approx(10.0 + np.log1p(np.exp(-10.0)))
+    change = torch.tensor([[1.0, 1.0]], requires_grad=True)
+    contrast_loss(change, torch.tensor([[0.0, 1.0]]), twist, size, scale).backward()
+    assert change.grad[0, 0] < 0 < change.grad[0, 1]  # descending turns the twist's change towards the twist
+
+
+def test_contrast_image_loss_asks_each_caption_for_its_own_image_of_the_object():
+    e = torch.eye(3)
+    plain, twisted, flat = e[[0]], e[[1]], e[[2]]
+    scale = torch.tensor(10.0)
+    # each caption on its own image only: the other two images score 0, so log(1 + 2e^-10) both ways
+    right = contrast_image_loss(plain, twisted, flat, e[[1]], e[[2]], scale).item()
+    assert right == pytest.approx(np.log1p(2 * np.exp(-10.0)), rel=1e-2)  # float32
+    # "twisted" scoring the flattened image as high as the twisted one: log 2 + … on that side
+    tie = contrast_image_loss(plain, twisted, flat, F.normalize(e[1] + e[2], dim=0)[None], e[[2]], scale).item()
+    assert tie == pytest.approx(0.5 * (np.log(2 + np.exp(-10 / 2 ** 0.5)) + np.log1p(2 * np.exp(-10.0))), rel=1e-3)
+    swapped = contrast_image_loss(plain, flat, twisted, e[[1]], e[[2]], scale).item()
+    assert swapped == pytest.approx(10.0, abs=1e-3)  # each caption's image is the other one's
 
 
 def test_fixed_plain_directions_move_the_attributed_captions_only():

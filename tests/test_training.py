@@ -198,6 +198,32 @@ def test_opposite_sizes_without_pairs_is_refused_in_one_line(tmp_path):
     assert not (tmp_path / "bundled.safetensors").exists()
 
 
+def test_contrast_choices_pair_each_objects_twist_with_its_trained_sizes():
+    """``--contrast``'s triplets: an object family's "a twisted X" with each of its trained sizes,
+    only where "an X" is trained on too; primitives have none."""
+    from training.train_bundled import contrast_choices
+
+    combos = [("vase", None, None, "a vase"), ("vase", None, "twisted", "a twisted vase"),
+              ("vase", "flat", None, "a flat vase"), ("vase", "tall", None, "a tall vase"),
+              ("vase", "tall", "twisted", "a tall twisted vase"), ("cup", None, "twisted", "a twisted cup"),
+              ("cup", "flat", None, "a flat cup"), ("box", None, None, "a cube"), ("box", None, "twisted", "a twisted box"),
+              ("box", "tall", None, "a tall box")]
+    assert sorted(contrast_choices(combos)) == [(1, 2), (1, 3)]
+
+
+def test_contrast_without_pairs_or_contrast_images_without_contrast_is_refused_in_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "2", "--contrast", "4",
+                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode != 0 and proc.stderr.strip() == ("--contrast needs --pairs N > 0 (it scores changes on "
+                                                            "the direction loss's text changes)")
+    assert not (tmp_path / "bundled.safetensors").exists()
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "2", "--pairs", "2",
+                           "--contrast-images", "1", "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode != 0 and proc.stderr.strip() == ("--contrast-images needs --contrast N > 0 (it scores the "
+                                                            "contrast triplets' images)")
+    assert not (tmp_path / "bundled.safetensors").exists()
+
+
 def test_unsized_hand_pairs_are_the_twists_without_a_size():
     """A mirror reverses a twist, not a stretch: ``--hand-unsized`` mirrors "a twisted box" only,
     not "a tall twisted box", and --hand-keep's other pairs are the untwisted ones either way."""

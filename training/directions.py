@@ -18,7 +18,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["plain_combos", "plain_index", "text_directions", "direction_logits", "direction_loss", "hand_loss", "hold_off_loss", "opposite_loss", "growth_loss", "pair_batch",
+__all__ = ["plain_combos", "plain_index", "text_directions", "direction_logits", "direction_loss", "hand_loss", "hold_off_loss", "opposite_loss", "contrast_loss", "contrast_image_loss", "growth_loss", "pair_batch",
            "direction_retrieval"]
 
 
@@ -136,6 +136,45 @@ def opposite_loss(directions: torch.Tensor, first: torch.Tensor, second: torch.T
     this loss teaches carries over to meshes the model never saw, unlike a loss on training renders."""
     cos = (directions[first] * directions[second]).sum(-1)
     return F.relu(cos + margin).pow(2).mean()
+
+
+def contrast_loss(first_change: torch.Tensor, second_change: torch.Tensor, first_dirs: torch.Tensor,
+                  second_dirs: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    """Two changes of one shape from the same cameras, E(first) − E(plain) and E(second) − E(plain)
+    (P,d) each, and their unit text changes (P,d) each: each text change must score its own image
+    change above the other one (a two-way cross-entropy at logit scale ``scale``, a scalar), mean
+    over both text changes. 0 only in the limit; log 2 when the two changes score alike.
+
+    What it is for: the direction loss compares a change with other shapes' changes, so a shape's
+    own flattening may still score high on its twist's direction as long as the flattening scores
+    higher on "flat". A run asked for a twist compares neither: it moves one mesh whichever way the
+    twist's direction rewards most, and chair1 flattened ×0.8 scored +0.051 on "a twisted chair"
+    against +0.042 for a 30° twist (stage 14b of ``benchmarks/results/objects_directions.md``).
+    Here the alternative is the same instance, seen from the same cameras, changed the other way."""
+    def cos(change, dirs):
+        return (F.normalize(change, dim=-1) * dirs).sum(-1)
+
+    own = torch.stack([cos(first_change, first_dirs), cos(second_change, first_dirs)], 1)
+    other = torch.stack([cos(second_change, second_dirs), cos(first_change, second_dirs)], 1)
+    zero = torch.zeros(len(own), dtype=torch.long)
+    return 0.5 * (F.cross_entropy(scale * own, zero) + F.cross_entropy(scale * other, zero))
+
+
+def contrast_image_loss(plain: torch.Tensor, first: torch.Tensor, second: torch.Tensor, first_text: torch.Tensor,
+                        second_text: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    """``contrast_loss`` for the images themselves: unit image embeddings (P,d) of one object plain,
+    changed one way (``first``) and the other (``second``), and the unit text embeddings (P,d) of
+    the two changed captions; each caption must pick its own image among the three (a three-way
+    cross-entropy at logit scale ``scale``), mean over both captions.
+
+    What it is for: a run's cosine loss pays for the prompt's own score, not the change's, and the
+    shipped model's "a twisted chair" scored chair1 flattened ×0.8 0.034 higher than the plain
+    chair, a 30° twist 0.011 higher (stage 15 of ``benchmarks/results/objects_directions.md``)."""
+    imgs = torch.stack([first, second, plain], 1)  # (P, 3, d)
+    own = scale * torch.einsum("pkd,pd->pk", imgs, first_text)  # first caption: first, second, plain
+    other = scale * torch.einsum("pkd,pd->pk", imgs[:, [1, 0, 2]], second_text)
+    zero = torch.zeros(len(plain), dtype=torch.long)
+    return 0.5 * (F.cross_entropy(own, zero) + F.cross_entropy(other, zero))
 
 
 def growth_loss(growth_change: torch.Tensor, attribute_change: torch.Tensor) -> torch.Tensor:

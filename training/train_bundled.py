@@ -52,7 +52,7 @@ from mideform.geometry.shapes import icosphere
 from training.families import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
                                CHANGE_FAMILIES, _roundness, attributed_shape, caption, sphere_to, torus)
 from training.directions import (direction_logits, direction_loss, direction_retrieval, growth_loss, hand_loss,
-                                 hold_off_loss, opposite_loss,
+                                 hold_off_loss, opposite_loss, contrast_loss, contrast_image_loss,
                                  pair_batch, plain_combos, plain_index, text_directions)
 from training.objects import OBJECTS, SPOT, attribute_mesh, attributed_object, object_mesh
 
@@ -213,16 +213,33 @@ class ShapeRenderer:
         Va, _ = sphere_to(family, rng, mild=mild, turn=turn, rounded=self.rounded)
         return self._render_both(Vp, Va, self.sphere, rng, n_views)
 
+    def render_contrast(self, family, size, rng, n_views: int) -> tuple[list[np.ndarray], ...]:
+        """One object of ``family`` plain, twisted and with ``size`` (each at a mild or, half of the
+        time, a faint strength: ``families.MILD``, ``FAINT``), turned alike and seen from the same
+        cameras, backgrounds and noise, as a run compares its mesh's render with its source's.
+        Returns (plain views, twisted views, sized views)."""
+        turn = float(rng.uniform(0, 2 * np.pi))
+        V0, F = object_mesh(family, rng, self.band)
+        Vp = attribute_mesh(V0, F, None, None, rng, turn=turn)
+        Vt = attribute_mesh(V0, F, None, "twisted", rng, turn=turn, weak=True, faint=bool(rng.random() < 0.5))
+        Vs = attribute_mesh(V0, F, size, None, rng, turn=turn, weak=True, faint=bool(rng.random() < 0.5))
+        return self._render_all((Vp, Vt, Vs), self._object_renderer(family, Vp, F), rng, n_views)
+
     def _render_both(self, Vp, Va, r: Renderer, rng, n_views: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """Two shapes of one topology, Vp (n,3) and Va (n,3), each seen from the same ``n_views``
         cameras with the same background and noise seed per view, by ``r``. Returns (Vp's views, Va's)."""
-        first, second = [], []
+        return self._render_all((Vp, Va), r, rng, n_views)
+
+    def _render_all(self, shapes, r: Renderer, rng, n_views: int) -> tuple[list[np.ndarray], ...]:
+        """Shapes of one topology (each V (n,3)), each seen from the same ``n_views`` cameras with the
+        same background and noise seed per view, by ``r``. Returns one list of views per shape."""
+        out = tuple([] for _ in shapes)
         with torch.no_grad():
             for cam in self.cameras(rng, n_views):
                 bg, seed = r.random_background(rng), int(rng.integers(2**31 - 2))
-                for V, out in ((Vp, first), (Va, second)):
-                    out.append(to_uint8(r.render(torch.tensor(V, dtype=torch.float32), cam, bg, seed=seed)))
-        return first, second
+                for V, views in zip(shapes, out):
+                    views.append(to_uint8(r.render(torch.tensor(V, dtype=torch.float32), cam, bg, seed=seed)))
+        return out
 
 
 def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="framed", rounded=ROUNDED,
@@ -274,6 +291,34 @@ def make_pairs(combo_list, n_pairs, n_views, res, spp, seed, desc, camera="frame
         attributed += a
         labels += [int(k)] * len(p)
     return np.stack(plain), np.stack(attributed), np.array(labels)
+
+
+def contrast_choices(combos) -> list[tuple[int, int]]:
+    """[(twisted combo, sized combo)]: indices into ``combos`` of "a twisted X" and of "a S X" for
+    every object family X and size S whose two captions and plain "an X" are all in ``combos``
+    (``--contrast``'s triplets are drawn from these)."""
+    at = {(c[0], c[1], c[2]): k for k, c in enumerate(combos)}
+    return [(at[(f, None, "twisted")], at[(f, s, None)]) for f in OBJECT_FAMILIES for s in SIZES
+            if (f, None, None) in at and (f, None, "twisted") in at and (f, s, None) in at]
+
+
+def make_contrasts(combo_list, n, n_views, res, spp, seed, camera="framed"):
+    """(plain, twisted, sized images (N,res,res,3) uint8 each, labels (N,2): the twisted and the sized
+    combo's index in ``combo_list``) for ``n`` objects drawn from ``contrast_choices``
+    (``ShapeRenderer.render_contrast``)."""
+    choices = contrast_choices(combo_list)
+    if not choices:
+        raise SystemExit("--contrast needs an object family whose 'a twisted X', a size's 'a tall X' and 'an X' "
+                         "are all trained on: none is")
+    rng = np.random.default_rng(seed)
+    sr = ShapeRenderer(res, spp, camera)
+    plain, twisted, sized, labels = [], [], [], []
+    for c in tqdm(rng.integers(len(choices), size=n), desc="render contrasts", unit="object"):
+        kt, ks = choices[c]
+        p, t, s = sr.render_contrast(combo_list[kt][0], combo_list[ks][1], rng, n_views)
+        plain, twisted, sized = plain + p, twisted + t, sized + s
+        labels += [(kt, ks)] * len(p)
+    return np.stack(plain), np.stack(twisted), np.stack(sized), np.array(labels, dtype=np.int64)
 
 
 def make_changes(n, n_views, res, spp, seed, camera="framed", mild=0.0, rounded=ROUNDED):
@@ -448,6 +493,19 @@ def _load_or_render_growth(args, train_c) -> tuple[dict, bool]:
     return _cached_renders(_cache_twin(args, "growth"), key, render)
 
 
+def _load_or_render_contrasts(args, train_c) -> tuple[dict, bool]:
+    """The contrast triplets (``--contrast``), and whether they came from ``--cache``'s ``_contrast`` twin."""
+    key = {k: getattr(args, k) for k in ("contrast", "views", "res", "spp", "held_out", "seed", "camera",
+                                         "rounded_captions", "objects", "held_out_objects")}
+
+    def render():
+        plain, twisted, sized, labels = make_contrasts(train_c, args.contrast, args.views, args.res, args.spp,
+                                                       args.seed + 1300, args.camera)
+        return dict(plain=plain, twisted=twisted, sized=sized, labels=labels)
+
+    return _cached_renders(_cache_twin(args, "contrast"), key, render)
+
+
 def _load_or_render_changes(args) -> tuple[dict, bool]:
     """The family changes (``--family-changes``), and whether they came from ``--cache``'s ``_changes`` twin."""
     key = {k: getattr(args, k) for k in ("family_changes", "change_mild", "views", "res", "spp", "seed", "camera",
@@ -541,6 +599,10 @@ def train(args):
         raise SystemExit("--opposite-sizes needs --pairs N > 0 (it shapes the direction loss's text changes)")
     if args.stretch_off and not args.pairs:
         raise SystemExit("--stretch-off needs --pairs N > 0 (its stretches are pairs)")
+    if args.contrast and not args.pairs:
+        raise SystemExit("--contrast needs --pairs N > 0 (it scores changes on the direction loss's text changes)")
+    if args.contrast_images and not args.contrast:
+        raise SystemExit("--contrast-images needs --contrast N > 0 (it scores the contrast triplets' images)")
     if (args.hand_keep or args.hand_text != "both" or args.hand_unsized or args.hand_own) and not args.hand_weight:
         raise SystemExit("--hand-keep, --hand-text, --hand-unsized and --hand-own need --hand-weight W > 0 "
                          "(they change the hand loss)")
@@ -579,6 +641,10 @@ def train(args):
         gen_rows = sorted(set(generic_of.tolist()) - {gen_plain})
         gen_target = torch.tensor([gen_rows.index(int(generic_of[k])) for k in pairs["labels"]])
     plain_of = plain_index(train_c)
+    contrast = None
+    if args.contrast:  # one object plain, twisted and sized (directions.contrast_loss)
+        contrast, cached = _load_or_render_contrasts(args, train_c)
+        reused += ["contrasts"] if cached else []
     if args.opposite_sizes:
         opp_rows, opp_plain, opp_pairs = opposite_rows(train_caps)
     if args.opposite_sizes and not len(opp_pairs):
@@ -644,6 +710,10 @@ def train(args):
                 si = rng.integers(len(stretch_pairs), size=max(1, args.pair_batch // 2))
                 x = torch.cat([x, to_batch(pairs["plain"][stretch_pairs[si]]),
                                to_batch(pairs["attributed"][stretch_pairs[si]])])
+            if contrast is not None:  # plain, twisted and sized views of the same objects
+                ci = rng.integers(len(contrast["labels"]), size=max(1, args.pair_batch // 2))
+                c0 = len(x)
+                x = torch.cat([x] + [to_batch(contrast[k][ci]) for k in ("plain", "twisted", "sized")])
             if growth is not None:  # last in the batch, after the hand loss's mirrored pairs
                 gi = rng.integers(len(growth["labels"]), size=max(1, args.pair_batch // 2))
                 x = torch.cat([x, to_batch(growth["plain"][gi]), to_batch(growth["attributed"][gi])])
@@ -686,6 +756,17 @@ def train(args):
                 loss_opp = opposite_loss(opp_dirs, torch.as_tensor(opp_pairs[:, 0]), torch.as_tensor(opp_pairs[:, 1]),
                                          args.opposite_margin)
                 loss = loss + args.opposite_sizes * loss_opp
+            if contrast is not None:
+                C = len(ci)
+                pl, tw, sz = (img_raw[c0 + j * C:c0 + (j + 1) * C] for j in range(3))
+                rows = dir_pos[torch.as_tensor(contrast["labels"][ci])]  # (C, 2): twisted, sized
+                loss_con = contrast_loss(tw - pl, sz - pl, dirs[rows[:, 0]], dirs[rows[:, 1]], dir_scale.exp())
+                loss = loss + args.contrast_weight * loss_con
+                if args.contrast_images:  # the captions' own cosines too: each picks its image of the three
+                    caps = txt[torch.as_tensor(contrast["labels"][ci])]  # (C, 2, d): twisted, sized
+                    loss_con_img = contrast_image_loss(*(F.normalize(e, dim=-1) for e in (pl, tw, sz)), caps[:, 0],
+                                                       caps[:, 1], model.logit_scale.exp().clamp(max=100))
+                    loss = loss + args.contrast_images * loss_con_img
             if growth is not None:
                 G = len(gi)
                 loss_growth = growth_loss(img_raw[len(img_raw) - G:] - img_raw[len(img_raw) - 2 * G:len(img_raw) - G], change)
@@ -724,6 +805,10 @@ def train(args):
                 curve[-1]["opposite_loss"] = round(float(loss_opp.detach()), 4)
             if args.stretch_off:
                 curve[-1]["stretch_off_loss"] = round(float(loss_off.detach()), 4)
+            if contrast is not None:
+                curve[-1]["contrast_loss"] = round(float(loss_con.detach()), 4)
+                if args.contrast_images:
+                    curve[-1]["contrast_image_loss"] = round(float(loss_con_img.detach()), 4)
             if growth is not None:
                 curve[-1]["growth_loss"] = round(float(loss_growth.detach()), 4)
             bar.set_postfix(loss=f"{float(loss.detach()):.3f}", acc=f"{acc:.2f}")
@@ -817,8 +902,10 @@ def _command(settings: dict) -> str:
     for k, v in settings.items():
         if k in ("cache", "threads", "out", "report_only", "reference_meshes") or v is None or v is False \
                 or (k in ("objects", "held_out_objects", "generic", "pairs", "pair_mild", "pair_generic",
-                          "family_changes", "faint_pairs", "hand_weight", "growth_pairs", "stretch_off", "opposite_sizes")
+                          "family_changes", "faint_pairs", "hand_weight", "growth_pairs", "stretch_off", "opposite_sizes",
+                          "contrast", "contrast_images")
                     and not v) \
+                or (k in ("contrast_weight", "contrast_images") and not settings.get("contrast")) \
                 or (k == "growth_weight" and not settings.get("growth_pairs")) \
                 or (k == "opposite_margin" and not settings.get("opposite_sizes")) \
                 or (k == "change_mild" and not settings.get("family_changes")) \
@@ -998,6 +1085,13 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
                "views (a mesh a run grows, its source smaller), whose image change was held small against the "
                f"attribute pairs' (`directions.growth_loss`, weight {settings['growth_weight']:g}), so that growing "
                "the whole mesh buys no attribute" if settings.get("growth_pairs") else "")
+            + (f"; {settings['contrast']} objects were rendered plain, twisted and with a size from the same "
+               "views, and each text change had to score its own object's change above the other one "
+               f"(`directions.contrast_loss`, weight {settings.get('contrast_weight', 1.0):g}), so that a run "
+               "asked for a twist gains less by resizing"
+               + (f", and each of the two changed captions had to pick its own image of the three (weight "
+                  f"{settings['contrast_images']:g}, `directions.contrast_image_loss`)" if settings.get("contrast_images")
+                  else "") if settings.get("contrast") else "")
             + f"). On {ds['n_pairs']} new pairs, one per "
             f"training caption with a size or modifier, among {ds['n_directions']} text changes: R@1 "
             f"{ds['change_to_text_change_R@1']:.3f}, R@5 {ds['change_to_text_change_R@5']:.3f}, mean cosine to "
@@ -1154,6 +1248,14 @@ def main():
                         "against 'a flat X' and 'a wide X' (directions.opposite_loss); needs --pairs; 0: off")
     p.add_argument("--opposite-margin", type=float, default=0.5, metavar="M",
                    help="--opposite-sizes holds each pair's cosine at most -M")
+    p.add_argument("--contrast", type=int, default=0, metavar="N",
+                   help="N objects rendered plain, twisted and with a size from the same cameras: each twist's text "
+                        "change must score the twist's image change above the same object's size change, and the "
+                        "size's the other way (directions.contrast_loss; trial J, not used by the shipped weights)")
+    p.add_argument("--contrast-weight", type=float, default=1.0, metavar="W", help="weight of --contrast's loss")
+    p.add_argument("--contrast-images", type=float, default=0.0, metavar="W",
+                   help="with --contrast: each of the two changed captions must also pick its own image among the "
+                        "object's three, with weight W (directions.contrast_image_loss)")
     p.add_argument("--growth-pairs", type=int, default=0, metavar="N",
                    help="N pairs of one shape smaller and at full size in its framed views (a run that grows its "
                         "mesh sees its source smaller), whose image change is held small against the attribute "
