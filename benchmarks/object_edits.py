@@ -1,6 +1,6 @@
 """Attribute edits of real meshes with the bundled encoder, on meshes it never trained on.
 
-    python benchmarks/object_edits.py [--seeds 0 1 2] [--views 12] [--meshes ../shared/meshes] [--only vase1 chair1:twisted …] [--out out/object_edits]
+    python benchmarks/object_edits.py [--seeds 0 1 2] [--views 12] [--w-clip 1] [--meshes ../shared/meshes] [--only vase1 chair1:twisted …] [--out out/object_edits]
 
 ``--preset demo`` (200 iterations) with ``--views 12`` (twice the demo's 6: with 6 a run's
 gradient is noisy enough that one seed of "a flat vase" flattens the vase and the next does not,
@@ -8,8 +8,10 @@ gradient is noisy enough that one seed of "a flat vase" flattens the vase and th
 "a twisted X", on reference meshes of ``../shared/meshes`` (test data only; their licences are not
 all known, and none of them is trained on):
 - vase1 ("a vase") and chair1 ("a chair"): categories the bundled model knows, meshes it never saw;
-  "twisted" on chair1 only: vase1 is nearly a surface of revolution, which a twist maps onto itself,
+  "twisted" on the chairs only: vase1 is nearly a surface of revolution, which a twist maps onto itself,
   so no render sees it (a 20° turn moves its surface by 1 % of its radius, chair1's by 8 %);
+- chair2 ("a chair"), "twisted" only: a four-legged chair, next to chair1's swivel chair (one
+  post on a star base), whose seat and back turned about the post look like the chair swivelled;
 - shoe1 with the generic captions ("an object" → "a tall object"): a category it never saw.
 Measured on the result against its source (same vertices, y up): height/width
 (``metrics.aspect_ratio``) after / before, and the twist about y (``metrics.twist``, degrees from
@@ -30,7 +32,8 @@ from mideform.geometry import load_mesh
 from mideform.run import deform
 
 EDITS = (  # (mesh, noun of its prompts, attribute), in the order they run
-    ("vase1", "vase", "tall"), ("vase1", "vase", "flat"), ("chair1", "chair", "twisted"), ("shoe1", "object", "tall"),
+    ("vase1", "vase", "tall"), ("vase1", "vase", "flat"), ("chair1", "chair", "twisted"), ("chair2", "chair", "twisted"),
+    ("shoe1", "object", "tall"),
     ("chair1", "chair", "tall"), ("chair1", "chair", "flat"),
 )
 TWIST_GOAL = 15.0  # degrees
@@ -43,10 +46,11 @@ def _article(word: str) -> str:
 VIEWS = 12  # views an iteration (the demo preset's: 6)
 
 
-def run_edit(path: Path, noun: str, attr: str, seed: int, out: Path, views: int = VIEWS) -> dict:
+def run_edit(path: Path, noun: str, attr: str, seed: int, out: Path, views: int = VIEWS, w_clip: float = 1.0) -> dict:
     prompt, base = f"a {attr} {noun}", f"{_article(noun)} {noun}"
     t0 = time.time()
-    deform(path, prompt, base, out, preset="demo", seed=seed, progress=False, images=False, resume=True, views=views)
+    deform(path, prompt, base, out, preset="demo", seed=seed, progress=False, images=False, resume=True, views=views,
+           w_clip=w_clip)
     src, res = load_mesh(path), load_mesh(out / "result.obj")
     return {"prompt": prompt, "seed": seed, "ratio": aspect_ratio(res.V_file) / aspect_ratio(src.V_file),
             "twist_deg": twist(src.V_file, res.V_file), "time_s": round(time.time() - t0, 1)}
@@ -56,6 +60,8 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--views", type=int, default=VIEWS, help=f"views an iteration (default {VIEWS}; the demo preset's: 6)")
+    p.add_argument("--w-clip", type=float, default=1.0,
+                   help="weight of the runs' CLIP cosine loss (default 1, the preset's; 0: the directional loss only)")
     p.add_argument("--meshes", default=str(Path(__file__).resolve().parents[2] / "shared" / "meshes"))
     p.add_argument("--only", nargs="+", metavar="MESH[:ATTR]", help="these meshes (vase1) or rows (chair1:twisted) only")
     p.add_argument("--out", default="out/object_edits")
@@ -69,7 +75,8 @@ def main():
     rows = []
     for name, noun, attr in edits:
         for s in args.seeds:
-            r = run_edit(folder / f"{name}.obj", noun, attr, s, Path(args.out) / f"{name}_{attr}_s{s}", args.views)
+            r = run_edit(folder / f"{name}.obj", noun, attr, s, Path(args.out) / f"{name}_{attr}_s{s}", args.views,
+                         args.w_clip)
             r["mesh"] = name
             rows.append(r)
             print(json.dumps(r), flush=True)
