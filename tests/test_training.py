@@ -157,10 +157,17 @@ def test_a_hand_option_without_the_hand_loss_is_refused_in_one_line(tmp_path, fl
     assert not (tmp_path / "bundled.safetensors").exists()
 
 
-def test_stretch_off_without_pairs_is_refused_in_one_line(tmp_path):
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "2", "--stretch-off", "1",
+@pytest.mark.parametrize("flags, message", [
+    (["--stretch-off", "1"], "--stretch-off needs --pairs N > 0 (its stretches are pairs)"),
+    (["--opposite-sizes", "1"], "--opposite-sizes needs --pairs N > 0 (it shapes the direction loss's text changes)"),
+    (["--contrast", "4"], "--contrast needs --pairs N > 0 (it scores changes on the direction loss's text changes)"),
+    (["--pairs", "2", "--contrast-images", "1"],
+     "--contrast-images needs --contrast N > 0 (it scores the contrast triplets' images)"),
+])
+def test_a_trial_loss_without_the_data_it_scores_is_refused_in_one_line(tmp_path, flags, message):
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "2", *flags,
                            "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
-    assert proc.returncode != 0 and proc.stderr.strip() == "--stretch-off needs --pairs N > 0 (its stretches are pairs)"
+    assert proc.returncode != 0 and proc.stderr.strip() == message
     assert not (tmp_path / "bundled.safetensors").exists()
 
 
@@ -190,14 +197,6 @@ def test_opposite_rows_pair_each_nouns_tall_caption_with_its_flat_and_wide_ones(
     assert all(plain[a] == plain[b] for a, b in pairs) and len(set(rows.tolist())) == len(rows)
 
 
-def test_opposite_sizes_without_pairs_is_refused_in_one_line(tmp_path):
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "2", "--opposite-sizes", "1",
-                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
-    assert proc.returncode != 0 and proc.stderr.strip() == ("--opposite-sizes needs --pairs N > 0 (it shapes the "
-                                                            "direction loss's text changes)")
-    assert not (tmp_path / "bundled.safetensors").exists()
-
-
 def test_contrast_choices_pair_each_objects_twist_with_its_trained_sizes():
     """``--contrast``'s triplets: an object family's "a twisted X" with each of its trained sizes,
     only where "an X" is trained on too; primitives have none."""
@@ -209,19 +208,6 @@ def test_contrast_choices_pair_each_objects_twist_with_its_trained_sizes():
               ("cup", "flat", None, "a flat cup"), ("box", None, None, "a cube"), ("box", None, "twisted", "a twisted box"),
               ("box", "tall", None, "a tall box")]
     assert sorted(contrast_choices(combos)) == [(1, 2), (1, 3)]
-
-
-def test_contrast_without_pairs_or_contrast_images_without_contrast_is_refused_in_one_line(tmp_path):
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "2", "--contrast", "4",
-                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
-    assert proc.returncode != 0 and proc.stderr.strip() == ("--contrast needs --pairs N > 0 (it scores changes on "
-                                                            "the direction loss's text changes)")
-    assert not (tmp_path / "bundled.safetensors").exists()
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "2", "--pairs", "2",
-                           "--contrast-images", "1", "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
-    assert proc.returncode != 0 and proc.stderr.strip() == ("--contrast-images needs --contrast N > 0 (it scores the "
-                                                            "contrast triplets' images)")
-    assert not (tmp_path / "bundled.safetensors").exists()
 
 
 def test_unsized_hand_pairs_are_the_twists_without_a_size():
