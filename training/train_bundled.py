@@ -296,10 +296,10 @@ def make_pairs(combo_list, n_pairs, n_views, res, spp, seed, desc, camera="frame
 def contrast_choices(combos) -> list[tuple[int, int]]:
     """[(twisted combo, sized combo)]: indices into ``combos`` of "a twisted X" and of "a S X" for
     every object family X and size S whose two captions and plain "an X" are all in ``combos``
-    (``--contrast``'s triplets are drawn from these)."""
-    at = {(c[0], c[1], c[2]): k for k, c in enumerate(combos)}
-    return [(at[(f, None, "twisted")], at[(f, s, None)]) for f in OBJECT_FAMILIES for s in SIZES
-            if (f, None, None) in at and (f, None, "twisted") in at and (f, s, None) in at]
+    (``--contrast``'s triplets are drawn from these), in the order of the sized combos: the
+    objects' rows of ``stretch_twist_rows`` over every combo."""
+    sized, twist = stretch_twist_rows(combos, np.arange(len(combos)))
+    return [(int(t), int(k)) for k, t in zip(sized, twist) if combos[k][0] in OBJECT_FAMILIES]
 
 
 def make_contrasts(combo_list, n, n_views, res, spp, seed, camera="framed"):
