@@ -1,7 +1,8 @@
 """Which way do the demo's two CLIP terms pull a shape for "a tall X"? A static probe.
 
     python benchmarks/direction_probe.py [--weights A.safetensors B.safetensors …] [--views 12]
-        [--mesh PATH --noun vase] [--twists -15 0 15 --stretches] [--grows 1.2] [--seeds 1 2 3]
+        [--mesh PATH --noun vase] [--twists -15 0 15 --stretches] [--grows 1.2] [--splays 0.15 0.3]
+        [--runs RUN/snapshots/iter_00025.obj RUN/result.obj] [--attributes twisted bent spiky] [--seeds 1 2 3]
 
 The unit sphere (or ``--mesh``, normalised as a run normalises it, y up) stretched along y by s
 (s < 1 flatter, s > 1 taller), twisted about y by a degrees from bottom to top, and grown by g in
@@ -15,7 +16,13 @@ and for each prompt the two CLIP terms of ``guidance.losses`` are scored as a ru
 cosine of the views to the prompt, and the directional cosine of the image change (against the
 plain shape seen from the same cameras) to the text change from "a/an X". A run driven by "a tall X"
 grows only if both columns rise with s on both sides of 1; a model whose directional column is
-higher below 1 than above it pulls the shape flat. One table per weights file (default: the shipped).
+higher below 1 than above it pulls the shape flat. ``--splays a``: the shape with the part below
+0.45 of its height pushed out from the y axis, most at the bottom, by up to a of its half size
+(``families.part_warp``; a chair's legs spread), a change that no caption names, so that its
+directional columns should be about 0. ``--runs``: meshes a run wrote from ``--mesh`` (its snapshots,
+its result: the same vertices), as a run sees them, so that what a run made is scored beside the
+straight deformations. ``--attributes``: the prompts' attributes (default tall, flat, twisted).
+One table per weights file (default: the shipped).
 """
 from __future__ import annotations
 
@@ -36,11 +43,12 @@ from mideform.guidance.losses import clip_loss, delta_clip_loss
 from mideform.render.cameras import sample_cameras, scaled
 from mideform.render.colour import linear_to_srgb
 from mideform.render.renderer import Renderer
-from training.families import _base, twist_about_y
+from training.families import _base, part_warp, twist_about_y
 
 STRETCH = (0.6, 0.8, 0.9, 1.1, 1.25, 1.6)
 TWIST = (30, 60, 120)  # degrees from bottom to top
 CUBE = (0.25, 0.5, 0.75)  # blend from the sphere to its projection onto the cube
+ATTRIBUTES = ("tall", "flat", "twisted")
 GROW = (1.2,)  # the whole shape scaled: no attribute changes, so its directional column should be about 0
 
 
@@ -54,17 +62,21 @@ def embed(enc, renderer, V: np.ndarray, cams, seed: int) -> torch.Tensor:
 
 
 def probe(enc, views: int, res: int, P: np.ndarray, F0: np.ndarray, noun: str, seed: int = 1,
-          stretch=STRETCH, twist=TWIST, grow=()) -> list[dict]:
+          stretch=STRETCH, twist=TWIST, grow=(), splay=(), runs=(), attributes=ATTRIBUTES) -> list[dict]:
     """One row per deformation of P (n,3), F0 (m,3): the cosine and directional scores of each prompt.
     ``twist``: signed degrees (a negative twist is the other hand's; 0 is the plain shape); ``grow``:
-    factors of the whole shape."""
+    factors of the whole shape; ``splay``: amounts of ``part_warp``'s spread of the lower part;
+    ``runs``: (name, V (n,3)) of meshes of P's vertices in P's frame."""
     base = f"{'an' if noun[0] in 'aeiou' else 'a'} {noun}"
-    prompts = tuple(f"a {a} {noun}" for a in ("tall", "flat", "twisted")) + (("a cube",) if noun == "sphere" else ())
+    prompts = tuple(f"a {a} {noun}" for a in attributes) + (("a cube",) if noun == "sphere" else ())
     renderer = Renderer(P, F0, res=res, spp=4)
     text = {p: enc.encode_text([p])[0] for p in prompts + (base,)}
     rows = []
     shapes = [(f"×{s:g}", P * [1.0, s, 1.0]) for s in stretch] + [(f"{a:g}°", twist_about_y(P, np.radians(a))) for a in twist]
     shapes += [(f"grown ×{g:g}", P * g) for g in grow]
+    shapes += [(f"splay {a:g}", part_warp(P, np.random.default_rng(0), "splay", amount=a, cut=0.45, top=False,
+                                          inward=False)) for a in splay]
+    shapes += list(runs)
     if noun == "sphere":
         on_cube = _base("box", P / np.linalg.norm(P, axis=1, keepdims=True))  # each point pushed out onto the cube
         shapes += [(f"cube {t:.0%}", (1 - t) * P + t * on_cube) for t in CUBE]
@@ -94,11 +106,30 @@ def main():
     p.add_argument("--stretches", nargs="*", type=float, default=STRETCH, help="stretches along y (none: no rows)")
     p.add_argument("--grows", nargs="*", type=float, default=GROW,
                    help="factors of the whole shape (a run that grows its mesh; none: no rows)")
+    p.add_argument("--splays", nargs="*", type=float, default=(),
+                   help="amounts of a spread of the lower part (families.part_warp; none: no rows)")
+    p.add_argument("--runs", nargs="*", default=(), metavar="MESH",
+                   help="meshes a run wrote from --mesh (snapshots, result), scored as rows")
+    p.add_argument("--attributes", nargs="+", default=ATTRIBUTES, help="the prompts' attributes: 'a ATTR NOUN'")
     p.add_argument("--seeds", nargs="+", type=int, default=[1], help="camera seeds; the table is their mean")
     a = p.parse_args()
+    if a.runs and not a.mesh:
+        raise SystemExit("--runs needs the --mesh they were made from")
+    runs = ()
     if a.mesh:
         m = load_mesh(a.mesh)
-        P, F0 = normalize(m.V)[0], m.F
+        (P, frame), F0 = normalize(m.V), m.F
+        # a run writes its meshes in the input's frame and file order: back to the source's, then normalised alike
+        runs = []
+        for r in a.runs:
+            V_file = load_mesh(r).V_file
+            if V_file.shape != m.V_file.shape:
+                raise SystemExit(f"{r} has {len(V_file)} vertices, {a.mesh} {len(m.V_file)}: --runs needs meshes a run "
+                                 "wrote from --mesh")
+            run_dir = Path(r).resolve().parent
+            run_dir = run_dir.parent if run_dir.name == "snapshots" else run_dir
+            name = f"{run_dir.name}/{Path(r).stem}"  # the run's folder and the file: result, iter_00025
+            runs.append((name, frame.apply(V_file[m.vertex_map])))
     else:
         P, F0 = icosphere(3)
     import mideform.guidance.encoders.specs as specs
@@ -108,7 +139,8 @@ def main():
     for w in a.weights:
         specs.BUNDLED_WEIGHTS = w or shipped  # bundled_encoder() reads the config beside the weights
         enc = load_encoder("bundled")
-        runs = [probe(enc, a.views, a.res, P, F0, a.noun, s, a.stretches, a.twists, a.grows) for s in a.seeds]
+        runs = [probe(enc, a.views, a.res, P, F0, a.noun, s, a.stretches, a.twists, a.grows, a.splays, runs,
+                      a.attributes) for s in a.seeds]
         rows = [{k: v if k == "deformation" else float(np.mean([r[i][k] for r in runs])) for k, v in row.items()}
                 for i, row in enumerate(runs[0])]
         print(f"\n{Path(w).resolve() if w else 'shipped weights'}: {a.mesh or 'sphere'}\n")

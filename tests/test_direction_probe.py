@@ -54,3 +54,33 @@ def test_a_grown_shape_and_its_plain_shape_look_alike_as_a_run_frames_them(direc
     assert all(grown[k] == pytest.approx(plain[k], abs=1e-4) for k in plain if k.startswith("cos"))
     assert max(abs(v) for k, v in grown.items() if k.startswith("dir")) < 0.01
     assert max(abs(v) for k, v in stretched.items() if k.startswith("dir")) > 0.05  # a real change is seen
+
+
+def test_a_runs_own_mesh_is_scored_in_its_sources_frame_and_a_strangers_is_refused(tmp_path):
+    """``--runs``: a mesh a run wrote from ``--mesh`` is brought into the source's normalised frame, so
+    the source's own file scores as the plain shape (no change on any direction) and a twisted copy
+    does not; a mesh of other vertices is refused in one line."""
+    from mideform.geometry.shapes import icosphere
+    from mideform.geometry.writers import write_obj
+    from training.families import twist_about_y
+
+    P, F0 = icosphere(2)
+    src, same, twisted, other = (tmp_path / f"{n}.obj" for n in ("src", "same", "twisted", "other"))
+    V = P * [3.0, 2.0, 1.0] + [1.0, 5.0, 0.0]  # not normalised, not round about y: the probe must bring it back
+    write_obj(src, V, F0)
+    write_obj(same, V, F0)
+    write_obj(twisted, twist_about_y(V - [1.0, 0.0, 0.0], np.radians(90)) + [1.0, 0.0, 0.0], F0)
+    write_obj(other, *icosphere(1))
+    args = [sys.executable, str(SCRIPT), "--views", "2", "--res", "32", "--mesh", str(src), "--noun", "vase",
+            "--twists", "0", "--stretches", "--grows", "--attributes", "twisted"]
+    out = subprocess.run(args + ["--runs", str(same), str(twisted)], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    rows = {line.split("|")[1].strip(): [float(v) for v in line.strip().strip("|").split("|")[1:]]
+            for line in out.stdout.splitlines() if line.startswith("| ") and not line.startswith("| deformation")}
+    same, twisted = f"{tmp_path.name}/same", f"{tmp_path.name}/twisted"  # each row named by its folder and file
+    assert set(rows) == {"0°", same, twisted}
+    assert rows[same] == pytest.approx(rows["0°"], abs=1e-4) and rows[same][-1] == pytest.approx(0.0, abs=1e-4)
+    assert abs(rows[twisted][-1]) > 0.01
+    bad = subprocess.run(args + ["--runs", str(other)], capture_output=True, text=True, timeout=600)
+    assert bad.returncode != 0 and bad.stderr.strip().splitlines()[-1] == \
+        f"{other} has 42 vertices, {src} 162: --runs needs meshes a run wrote from --mesh"

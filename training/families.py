@@ -16,7 +16,7 @@ import numpy as np
 from mideform.geometry.shapes import icosphere
 
 __all__ = ["FAMILIES", "SIZES", "DEFORMS", "SURFACES", "torus", "surface_height", "ROUNDNESS", "ROUNDED", "FLAT_FACED", "MILD",
-           "MILD_SURFACE", "FAINT", "attributed_shape", "caption"]
+           "MILD_SURFACE", "FAINT", "WARPS", "part_warp", "attributed_shape", "caption"]
 
 FAMILIES = ("box", "sphere", "cylinder", "cone", "torus", "pyramid", "capsule")
 SIZES = ("tall", "wide", "flat", "long")
@@ -170,6 +170,45 @@ def twist_about_y(V: np.ndarray, angle: float) -> np.ndarray:
     x, y, z = V.T
     a = angle * ((y - y.min()) / max(np.ptp(y), 1e-9) - 0.5)
     return np.c_[x * np.cos(a) - z * np.sin(a), y, x * np.sin(a) + z * np.cos(a)]
+
+
+WARPS = ("splay", "bow")  # part_warp's kinds
+WARP_AMOUNT = (0.1, 0.3)  # its largest displacement, of the shape's half size
+
+
+def part_warp(V: np.ndarray, rng: np.random.Generator, kind: str | None = None, amount: float | None = None,
+              cut: float | None = None, top: bool | None = None, inward: bool | None = None) -> np.ndarray:
+    """V (n,3), y up, about [-1,1]³, with the part below (or, with ``top``, above) the height ``cut``
+    (a fraction of the height from that end) warped in a way that is no attribute: ``splay`` pushes
+    it out from the y axis (``inward``: in towards it, at half the amount), most at the
+    end, as a chair's legs spread; ``bow`` bends it sideways in one horizontal direction, most at
+    mid-part. ``amount``: the largest push, of the half size. Neither turns anything about y
+    (``metrics.twist`` of either is about 0), moves anything along y or changes the surface.
+    What is not given is drawn from ``rng`` (kind from ``WARPS``, amount from ``WARP_AMOUNT``, cut
+    from 0.3–0.6, top half of the time, inward a quarter of the time). Returns V (n,3).
+
+    What it is for: runs on chair2 asked for "a twisted chair" spread its legs (stage 16 of
+    ``benchmarks/results/objects_directions.md``), and the shipped model scores chair2 with its legs
+    spread at 0.28–0.37 on the twist's direction, above a 90° twist (0.29)."""
+    kind = kind or WARPS[int(rng.integers(len(WARPS)))]
+    if kind not in WARPS:
+        raise ValueError(f"unknown warp {kind!r}; choose from {', '.join(WARPS)}")
+    top = bool(rng.random() < 0.5) if top is None else top
+    cut = float(rng.uniform(0.3, 0.6)) if cut is None else cut
+    amount = float(rng.uniform(*WARP_AMOUNT)) if amount is None else amount
+    x, y, z = V.T.copy()
+    t = (y - y.min()) / max(np.ptp(y), 1e-9)
+    u = np.clip((cut - (1.0 - t if top else t)) / cut, 0.0, 1.0)  # 0 past the cut, 1 at the end
+    if kind == "splay":
+        inward = bool(rng.random() >= 0.75) if inward is None else inward
+        w = amount * u**2 * (-0.5 if inward else 1.0)
+        cx, cz = x.mean(), z.mean()
+        x, z = x + (x - cx) * w, z + (z - cz) * w
+    else:
+        a = float(rng.uniform(0, 2 * np.pi))
+        w = amount * np.sin(np.pi * u)
+        x, z = x + w * np.cos(a), z + w * np.sin(a)
+    return np.c_[x, y, z]
 
 
 def _size(kind: str, V: np.ndarray, rng: np.random.Generator, strengths: dict | None = None) -> np.ndarray:
