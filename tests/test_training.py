@@ -103,6 +103,23 @@ def test_training_on_objects_with_generic_captions_scores_every_split(tmp_path):
     assert "CC0" in md and "spot" in md and "--objects 9" in md and "--generic 0.3" in md
 
 
+def test_training_with_warps_distinct_deformations_and_low_twists_reports_them(tmp_path):
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "2", "--shapes", "6", "--objects", "9",
+                           "--held-out", "4", "--held-out-objects", "3", "--held-out-instances", "1", "--pairs", "4",
+                           "--pair-batch", "2", "--warp-pairs", "3", "--warp-off", "2", "--distinct-deforms", "1",
+                           "--low-twists", "0.5",
+                           "--eval-every", "0", "--batch", "6", "--res", "32", "--views", "1",
+                           "--reference-meshes", str(tmp_path / "none"), "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=1800)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    meta = json.loads((tmp_path / "bundled.json").read_text())
+    assert all("warp_loss" in c and "distinct_loss" in c for c in meta["curve"])
+    md = (tmp_path / "bundled.md").read_text()
+    assert "--warp-pairs 3 --warp-off 2.0" in md and "3 objects were rendered plain and with a part warped" in md
+    assert "--distinct-deforms 1.0 --distinct-margin 0.2" in md and "held at a cosine of at most 0.2" in md
+    assert "--low-twists 0.5" in md and "50% of the objects' \"a twisted X\" images were twisted 9–92°" in md
+
+
 def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
     from training.directions import plain_index
     from training.train_bundled import split_combos
@@ -160,6 +177,8 @@ def test_a_hand_option_without_the_hand_loss_is_refused_in_one_line(tmp_path, fl
 @pytest.mark.parametrize("flags, message", [
     (["--stretch-off", "1"], "--stretch-off needs --pairs N > 0 (its stretches are pairs)"),
     (["--opposite-sizes", "1"], "--opposite-sizes needs --pairs N > 0 (it shapes the direction loss's text changes)"),
+    (["--distinct-deforms", "1"], "--distinct-deforms needs --pairs N > 0 (it shapes the direction loss's text changes)"),
+    (["--warp-pairs", "2"], "--warp-pairs needs --pairs N > 0 (it scores changes on the direction loss's text changes)"),
     (["--contrast", "4"], "--contrast needs --pairs N > 0 (it scores changes on the direction loss's text changes)"),
     (["--pairs", "2", "--contrast-images", "1"],
      "--contrast-images needs --contrast N > 0 (it scores the contrast triplets' images)"),
@@ -195,6 +214,77 @@ def test_opposite_rows_pair_each_nouns_tall_caption_with_its_flat_and_wide_ones(
     assert named == [("a tall cylinder", "a wide cylinder", "a cylinder"), ("a tall object", "a flat object", "an object"),
                      ("a tall vase", "a flat vase", "a vase"), ("a tall vase", "a wide vase", "a vase")]
     assert all(plain[a] == plain[b] for a, b in pairs) and len(set(rows.tolist())) == len(rows)
+
+
+def test_distinct_rows_pair_each_nouns_deformations_with_its_other_one_word_attributes():
+    """``--distinct-deforms``' rows: "a twisted X" (and bent, tapered) against each other one-word
+    attribute of X, each from "an X"; two surfaces or two sizes are not paired, two-word captions
+    and nouns without their plain caption have no rows, and a flat cylinder is a disc."""
+    from training.train_bundled import distinct_rows
+    caps = ["a chair", "a twisted chair", "a bent chair", "a bumpy chair", "a spiky chair", "a tall chair",
+            "a flat chair", "a tall twisted chair", "a twisted cup", "a bumpy cup", "a cylinder", "a twisted cylinder",
+            "a disc", "an object", "a twisted object", "a ridged object"]
+    rows, plain, pairs = distinct_rows(caps)
+    named = sorted(tuple(sorted((caps[rows[a]], caps[rows[b]]))) + (caps[plain[a]],) for a, b in pairs)
+    chair = [("a bent chair", "a bumpy chair"), ("a bent chair", "a flat chair"), ("a bent chair", "a spiky chair"),
+             ("a bent chair", "a tall chair"), ("a bent chair", "a twisted chair"), ("a bumpy chair", "a twisted chair"),
+             ("a flat chair", "a twisted chair"), ("a spiky chair", "a twisted chair"), ("a tall chair", "a twisted chair")]
+    assert named == sorted([c + ("a chair",) for c in chair] + [("a ridged object", "a twisted object", "an object")])
+    assert all(plain[a] == plain[b] for a, b in pairs) and len(set(rows.tolist())) == len(rows)
+
+
+def test_a_part_warp_moves_one_part_and_twists_nothing():
+    """``families.part_warp``: a run's spread legs, no attribute. Each kind moves the part past its
+    cut (up to WARP_AMOUNT of the half size) and leaves the other part where it was, with no twist."""
+    from mideform.evaluate.metrics import twist
+    from training.families import WARP_AMOUNT, part_warp
+    from training.objects import attribute_mesh, object_mesh
+
+    V0, F = object_mesh("chair", np.random.default_rng(0))
+    V = attribute_mesh(V0, F, None, None, np.random.default_rng(1), turn=0.4)
+    t = (V[:, 1] - V[:, 1].min()) / np.ptp(V[:, 1])
+    for kind in ("splay", "bow"):
+        for seed in range(4):
+            W = part_warp(V, np.random.default_rng(seed), kind)
+            moved = np.linalg.norm(W - V, axis=1)
+            assert abs(twist(V, W)) < 0.5 and np.allclose(W[:, 1], V[:, 1])
+            assert 0.02 < moved.max() <= WARP_AMOUNT[1] * 2 * 1.01
+            assert min(moved[t < 0.3].max(), moved[t > 0.7].max()) < 1e-9  # one end only: the other is still
+    with pytest.raises(ValueError, match="unknown warp 'swirl'"):
+        part_warp(V, np.random.default_rng(0), "swirl")
+
+
+def test_low_twists_twist_the_objects_twisted_images_less_and_nothing_else():
+    """``--low-twists 1``: every "a twisted chair" image twisted 9–92° (the usual: 92–149°), while
+    "a tall twisted chair" and the other captions are drawn as before, from the same random stream."""
+    from mideform.evaluate.metrics import twist
+    from mideform.geometry.normalization import normalize
+    from training.objects import object_mesh
+    from training.train_bundled import ShapeRenderer
+
+    usual, low = ShapeRenderer(16, 1), ShapeRenderer(16, 1, low_twists=1.0)
+
+    def angle(sr, combo, seed):
+        V0, _ = object_mesh(combo[0], np.random.default_rng(seed))  # the instance the renderer draws first
+        return abs(twist(normalize(V0)[0], sr.object_shape(combo, np.random.default_rng(seed))[0]))
+
+    twisted, tall = ("chair", None, "twisted", "a twisted chair"), ("chair", "tall", "twisted", "a tall twisted chair")
+    for seed in range(4):
+        assert 92 <= angle(usual, twisted, seed) <= 149 and 9 <= angle(low, twisted, seed) <= 92
+        assert np.array_equal(usual.object_shape(tall, np.random.default_rng(seed))[0],
+                              low.object_shape(tall, np.random.default_rng(seed))[0])
+
+
+def test_warp_rows_hold_each_objects_warp_off_its_deformations():
+    """``--warp-pairs``' rows: an object family's plain combo with its unsized twisted, bent and
+    tapered combos; sized deformations, surfaces, primitives and families without "an X" have none."""
+    from training.train_bundled import warp_rows
+
+    combos = [("chair", None, None, "a chair"), ("chair", None, "twisted", "a twisted chair"),
+              ("chair", None, "bent", "a bent chair"), ("chair", "tall", "twisted", "a tall twisted chair"),
+              ("chair", None, "bumpy", "a bumpy chair"), ("vase", None, "twisted", "a twisted vase"),
+              ("box", None, None, "a cube"), ("box", None, "twisted", "a twisted box")]
+    assert warp_rows(combos) == {0: [1, 2]}
 
 
 def test_contrast_choices_pair_each_objects_twist_with_its_trained_sizes():

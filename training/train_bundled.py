@@ -49,8 +49,9 @@ from mideform.guidance.encoders.clip import ClipEncoder
 from mideform.render.colour import to_uint8
 from mideform.render.renderer import Renderer
 from mideform.geometry.shapes import icosphere
+from mideform.geometry.normalization import normalize
 from training.families import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
-                               CHANGE_FAMILIES, _roundness, attributed_shape, caption, sphere_to, torus)
+                               CHANGE_FAMILIES, _roundness, attributed_shape, caption, part_warp, sphere_to, torus)
 from training.directions import (direction_logits, direction_loss, direction_retrieval, growth_loss, hand_loss,
                                  hold_off_loss, opposite_loss, contrast_loss, contrast_image_loss,
                                  pair_batch, plain_combos, plain_index, text_directions)
@@ -118,7 +119,7 @@ class ShapeRenderer:
 
     def __init__(self, res: int, spp: int, camera: str = "framed", rounded: float = ROUNDED,
                  rounded_captions: float = 0.0, elev_beta: float = REFERENCE_ELEV_BETA, mild: float = 0.0,
-                 band: str = "train", mild_objects: bool = False, faint: bool = False):
+                 band: str = "train", mild_objects: bool = False, faint: bool = False, low_twists: float = 0.0):
         self.res, self.spp = res, spp
         self.sphere = Renderer(*icosphere(4), res=res, spp=spp)
         self.torus = Renderer(*torus(), res=res, spp=spp)
@@ -131,6 +132,7 @@ class ShapeRenderer:
         self.mild = mild
         self.mild_objects = mild_objects  # pairs only: objects' sizes and deformations mild too, at the same rate
         self.faint = faint  # pairs only: the mild ones at families.FAINT's strengths instead of MILD's
+        self.low_twists = low_twists  # share of the objects' "a twisted X" images twisted 9–92° (FAINT, MILD)
 
     def edges(self, combo, rng) -> float | None:
         """Edge exponent of a plain flat-faced shape when rounded captions are on: "a rounded …"
@@ -155,10 +157,19 @@ class ShapeRenderer:
                     for _ in range(n_views)]
         return sample_cameras(rng, n_views, framed=self.camera == "framed", elev_beta=self.elev_beta)
 
+    def object_shape(self, combo, rng):
+        """(V (n,3), F (m,3)) of an object ``combo``'s image: ``attributed_object``, or with
+        ``low_twists`` that share of the "a twisted X" ones twisted 9–92° instead."""
+        fam, size, mod, _ = combo
+        if self.low_twists and size is None and mod == "twisted" and rng.random() < self.low_twists:
+            V0, F = object_mesh(fam, rng, self.band)  # half at FAINT's 9–34°, half at MILD's 34–92°
+            return attribute_mesh(V0, F, None, mod, rng, weak=True, faint=bool(rng.random() < 0.5)), F
+        return attributed_object(fam, size, mod, rng, band=self.band)
+
     def render(self, combo, rng, n_views: int) -> list[np.ndarray]:
         fam, size, mod, _ = combo
         if fam in OBJECT_FAMILIES:
-            V, F = attributed_object(fam, size, mod, rng, band=self.band)
+            V, F = self.object_shape(combo, rng)
             r = self._object_renderer(fam, V, F)
         else:
             V, _ = attributed_shape(fam, size, mod, rng, rounded=self.rounded, edges=self.edges(combo, rng),
@@ -225,6 +236,15 @@ class ShapeRenderer:
         Vs = attribute_mesh(V0, F, size, None, rng, turn=turn, weak=True, faint=bool(rng.random() < 0.5))
         return self._render_all((Vp, Vt, Vs), self._object_renderer(family, Vp, F), rng, n_views)
 
+    def render_warp(self, family, rng, n_views: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """One object of ``family`` plain and with a part warped (``families.part_warp``: legs spread
+        or bowed, no attribute), turned alike, seen as ``render_pair`` sees a pair. Returns (plain
+        views, warped views)."""
+        V0, F = object_mesh(family, rng, self.band)
+        Vp = attribute_mesh(V0, F, None, None, rng)
+        Vw = normalize(part_warp(Vp, rng))[0]
+        return self._render_both(Vp, Vw, self._object_renderer(family, Vp, F), rng, n_views)
+
     def _render_both(self, Vp, Va, r: Renderer, rng, n_views: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """Two shapes of one topology, Vp (n,3) and Va (n,3), each seen from the same ``n_views``
         cameras with the same background and noise seed per view, by ``r``. Returns (Vp's views, Va's)."""
@@ -243,13 +263,14 @@ class ShapeRenderer:
 
 
 def make_images(combo_list, n_shapes, n_views, res, spp, seed, desc, camera="framed", rounded=ROUNDED,
-                rounded_captions=0.0, plain_shapes=0, elev_beta=REFERENCE_ELEV_BETA, mild=0.0, band="train"):
+                rounded_captions=0.0, plain_shapes=0, elev_beta=REFERENCE_ELEV_BETA, mild=0.0, band="train",
+                low_twists=0.0):
     """(images (N,res,res,3) uint8, caption index (N,)) for n_shapes shapes drawn from combo_list
     (each combo once when n_shapes is not larger), then ``plain_shapes`` more drawn from its combos
     without size or modifier ("a cube", "a rounded cube", "a sphere", …). ``band``: the objects'
     parameter ranges (``training.objects.BANDS``)."""
     rng = np.random.default_rng(seed)
-    sr = ShapeRenderer(res, spp, camera, rounded, rounded_captions, elev_beta, mild, band)
+    sr = ShapeRenderer(res, spp, camera, rounded, rounded_captions, elev_beta, mild, band, low_twists=low_twists)
     imgs, labels = [], []
     picks = rng.integers(len(combo_list), size=n_shapes) if n_shapes > len(combo_list) else np.arange(len(combo_list))
     if plain_shapes:
@@ -319,6 +340,35 @@ def make_contrasts(combo_list, n, n_views, res, spp, seed, camera="framed"):
         plain, twisted, sized = plain + p, twisted + t, sized + s
         labels += [(kt, ks)] * len(p)
     return np.stack(plain), np.stack(twisted), np.stack(sized), np.array(labels, dtype=np.int64)
+
+
+def warp_rows(combos) -> dict[int, list[int]]:
+    """{plain combo: [its deformations' combos]}: for every object family whose "an X" and at least
+    one of "a twisted X", "a bent X", "a tapered X" are in ``combos`` (indices into it); a warp of
+    an X (``--warp-pairs``) is held off those captions' text changes."""
+    plain = plain_combos(combos)
+    rows = {}
+    for k, (fam, size, mod, _) in enumerate(combos):
+        if fam in OBJECT_FAMILIES and fam in plain and size is None and mod in DEFORMS:
+            rows.setdefault(plain[fam], []).append(k)
+    return rows
+
+
+def make_warps(combo_list, n, n_views, res, spp, seed, camera="framed"):
+    """(plain, warped images (N,res,res,3) uint8 each, plain combo index (N,)) for ``n`` objects of the
+    families of ``warp_rows``, in turn (``ShapeRenderer.render_warp``)."""
+    fams = sorted(warp_rows(combo_list))
+    if not fams:
+        raise SystemExit("--warp-pairs needs an object family whose 'an X' and 'a twisted X' (or bent, tapered) "
+                         "are trained on: none is")
+    rng = np.random.default_rng(seed)
+    sr = ShapeRenderer(res, spp, camera)
+    plain, warped, labels = [], [], []
+    for i in tqdm(range(n), desc="render warps", unit="object"):
+        k = fams[i % len(fams)]
+        p, w = sr.render_warp(combo_list[k][0], rng, n_views)
+        plain, warped, labels = plain + p, warped + w, labels + [k] * len(p)
+    return np.stack(plain), np.stack(warped), np.array(labels, dtype=np.int64)
 
 
 def make_changes(n, n_views, res, spp, seed, camera="framed", mild=0.0, rounded=ROUNDED):
@@ -430,6 +480,8 @@ def _load_or_render(args, train_c) -> tuple[dict, bool]:
     key = {k: getattr(args, k) for k in ("shapes", "views", "res", "spp", "held_out", "held_out_instances", "seed",
                                          "camera", "rounded", "rounded_captions", "plain_shapes", "elev_beta", "mild",
                                          "objects", "held_out_objects")}
+    if args.low_twists:  # a key without it stays that of the caches made before the flag
+        key["low_twists"] = args.low_twists
 
     def render():
         prim = [k for k, c in enumerate(train_c) if c[0] not in OBJECT_FAMILIES]
@@ -440,7 +492,7 @@ def _load_or_render(args, train_c) -> tuple[dict, bool]:
         if args.objects:
             obj = [k for k, c in enumerate(train_c) if c[0] in OBJECT_FAMILIES]
             oi, ol = make_images([train_c[k] for k in obj], args.objects, args.views, args.res, args.spp,
-                                 args.seed + 500, "render train objects", args.camera)
+                                 args.seed + 500, "render train objects", args.camera, low_twists=args.low_twists)
             imgs, labels = np.concatenate([imgs, oi]), np.concatenate([labels, np.asarray(obj)[ol]])
         data = dict(imgs=imgs, labels=labels)
         for name, (ev, lab, _) in _eval_sets(vars(args)).items():
@@ -504,6 +556,19 @@ def _load_or_render_contrasts(args, train_c) -> tuple[dict, bool]:
         return dict(plain=plain, twisted=twisted, sized=sized, labels=labels)
 
     return _cached_renders(_cache_twin(args, "contrast"), key, render)
+
+
+def _load_or_render_warps(args, train_c) -> tuple[dict, bool]:
+    """The warp pairs (``--warp-pairs``), and whether they came from ``--cache``'s ``_warp`` twin."""
+    key = {k: getattr(args, k) for k in ("warp_pairs", "views", "res", "spp", "held_out", "seed", "camera",
+                                         "rounded_captions", "objects", "held_out_objects")}
+
+    def render():
+        plain, warped, labels = make_warps(train_c, args.warp_pairs, args.views, args.res, args.spp,
+                                           args.seed + 1500, args.camera)
+        return dict(plain=plain, warped=warped, labels=labels)
+
+    return _cached_renders(_cache_twin(args, "warp"), key, render)
 
 
 def _load_or_render_changes(args) -> tuple[dict, bool]:
@@ -588,6 +653,30 @@ def opposite_rows(captions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             np.array(pairs, dtype=np.int64).reshape(-1, 2))  # rows: in the order their positions were given
 
 
+def distinct_rows(captions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(attributed (A,), plain (A,), pairs (Q,2)): for every noun (the families and the generic
+    "object") whose plain caption "an X" is in ``captions``, the indices in ``captions`` of its
+    one-word attributes' captions ("a twisted X", "a bumpy X", "a tall X"…, each once), of their plain
+    caption, and every pair of those rows of which at least one is a deformation (``DEFORMS``:
+    tapered, bent, twisted). Surfaces among themselves and sizes among themselves are not paired:
+    a bumpy and a spiky shape, a flat and a wide one, share what they look like."""
+    index = {c: i for i, c in enumerate(captions)}
+    rows, pairs = {}, []
+    for noun in ALL_FAMILIES:
+        plain = index.get(caption(noun))
+        if plain is None:
+            continue
+        words = [(w, i) for w, i in ((w, index.get(caption(noun, w) if w in SIZES else caption(noun, None, w)))
+                                     for w in SIZES + DEFORMS + SURFACES)
+                 if i is not None and captions[i].split()[-1] == noun]
+        for i in (i for _, i in words):
+            rows.setdefault(i, (len(rows), plain))
+        pairs += [(rows[i][0], rows[j][0]) for k, (a, i) in enumerate(words) for b, j in words[k + 1:]
+                  if a in DEFORMS or b in DEFORMS]
+    return (np.array(list(rows), dtype=np.int64), np.array([p for _, p in rows.values()], dtype=np.int64),
+            np.array(pairs, dtype=np.int64).reshape(-1, 2))
+
+
 def train(args):
     torch.manual_seed(args.seed)
     if args.pair_generic and not (args.generic and args.pairs):
@@ -597,6 +686,10 @@ def train(args):
                          "(they join the direction loss's pairs)")
     if args.opposite_sizes and not args.pairs:
         raise SystemExit("--opposite-sizes needs --pairs N > 0 (it shapes the direction loss's text changes)")
+    if args.warp_pairs and not args.pairs:
+        raise SystemExit("--warp-pairs needs --pairs N > 0 (it scores changes on the direction loss's text changes)")
+    if args.distinct_deforms and not args.pairs:
+        raise SystemExit("--distinct-deforms needs --pairs N > 0 (it shapes the direction loss's text changes)")
     if args.stretch_off and not args.pairs:
         raise SystemExit("--stretch-off needs --pairs N > 0 (its stretches are pairs)")
     if args.contrast and not args.pairs:
@@ -650,6 +743,16 @@ def train(args):
     if args.opposite_sizes and not len(opp_pairs):
         raise SystemExit("--opposite-sizes needs a noun whose 'a tall X', 'a flat X' (or 'a wide X') and 'an X' "
                          "are all trained on: none is")
+    warps = None
+    if args.warp_pairs:  # an object plain and with a part warped (families.part_warp)
+        warps, cached = _load_or_render_warps(args, train_c)
+        reused += ["warps"] if cached else []
+        warp_of = warp_rows(train_c)
+    if args.distinct_deforms:
+        dis_rows, dis_plain, dis_pairs = distinct_rows(train_caps)
+        if not len(dis_pairs):
+            raise SystemExit("--distinct-deforms needs a noun with 'a twisted X' (or bent, tapered), another "
+                             "one-word attribute and 'an X' all trained on: none has")
     dir_pos = torch.full((len(train_c),), -1, dtype=torch.long)  # combo → its row among the text changes
     dir_pos[torch.as_tensor(np.flatnonzero(plain_of >= 0))] = torch.arange(int((plain_of >= 0).sum()))
     if pairs is not None:
@@ -714,6 +817,10 @@ def train(args):
                 ci = rng.integers(len(contrast["labels"]), size=max(1, args.pair_batch // 2))
                 c0 = len(x)
                 x = torch.cat([x] + [to_batch(contrast[k][ci]) for k in ("plain", "twisted", "sized")])
+            if warps is not None:  # plain and warped views of the same objects
+                wi = rng.integers(len(warps["labels"]), size=max(1, args.pair_batch // 2))
+                w0 = len(x)
+                x = torch.cat([x, to_batch(warps["plain"][wi]), to_batch(warps["warped"][wi])])
             if growth is not None:  # last in the batch, after the hand loss's mirrored pairs
                 gi = rng.integers(len(growth["labels"]), size=max(1, args.pair_batch // 2))
                 x = torch.cat([x, to_batch(growth["plain"][gi]), to_batch(growth["attributed"][gi])])
@@ -756,6 +863,19 @@ def train(args):
                 loss_opp = opposite_loss(opp_dirs, torch.as_tensor(opp_pairs[:, 0]), torch.as_tensor(opp_pairs[:, 1]),
                                          args.opposite_margin)
                 loss = loss + args.opposite_sizes * loss_opp
+            if args.distinct_deforms:  # a deformation's text change apart from the noun's other attributes'
+                dis_dirs = F.normalize(txt_raw[torch.as_tensor(dis_rows)] - txt_raw[torch.as_tensor(dis_plain)], dim=-1)
+                # opposite_loss's hinge max(0, cos + M) with M = −margin: each pair's cosine held at most margin
+                loss_dis = opposite_loss(dis_dirs, torch.as_tensor(dis_pairs[:, 0]), torch.as_tensor(dis_pairs[:, 1]),
+                                         -args.distinct_margin)
+                loss = loss + args.distinct_deforms * loss_dis
+            if warps is not None:  # each warp's change held off its family's deformations' text changes
+                Wn = len(wi)
+                warp_change = img_raw[w0 + Wn:w0 + 2 * Wn] - img_raw[w0:w0 + Wn]
+                each = [(j, r) for j, k in enumerate(warps["labels"][wi]) for r in warp_of[int(k)]]
+                js, rs = (torch.tensor(v) for v in zip(*each))
+                loss_warp = hold_off_loss(warp_change[js], dirs, dir_pos[rs])
+                loss = loss + args.warp_off * loss_warp
             if contrast is not None:
                 C = len(ci)
                 pl, tw, sz = (img_raw[c0 + j * C:c0 + (j + 1) * C] for j in range(3))
@@ -803,6 +923,10 @@ def train(args):
                 curve[-1]["hand_loss"] = round(float(loss_hand.detach()), 4)
             if args.opposite_sizes:
                 curve[-1]["opposite_loss"] = round(float(loss_opp.detach()), 4)
+            if args.distinct_deforms:
+                curve[-1]["distinct_loss"] = round(float(loss_dis.detach()), 4)
+            if warps is not None:
+                curve[-1]["warp_loss"] = round(float(loss_warp.detach()), 4)
             if args.stretch_off:
                 curve[-1]["stretch_off_loss"] = round(float(loss_off.detach()), 4)
             if contrast is not None:
@@ -903,11 +1027,13 @@ def _command(settings: dict) -> str:
         if k in ("cache", "threads", "out", "report_only", "reference_meshes") or v is None or v is False \
                 or (k in ("objects", "held_out_objects", "generic", "pairs", "pair_mild", "pair_generic",
                           "family_changes", "faint_pairs", "hand_weight", "growth_pairs", "stretch_off", "opposite_sizes",
-                          "contrast", "contrast_images")
+                          "distinct_deforms", "warp_pairs", "low_twists", "contrast", "contrast_images")
                     and not v) \
                 or (k in ("contrast_weight", "contrast_images") and not settings.get("contrast")) \
                 or (k == "growth_weight" and not settings.get("growth_pairs")) \
                 or (k == "opposite_margin" and not settings.get("opposite_sizes")) \
+                or (k == "distinct_margin" and not settings.get("distinct_deforms")) \
+                or (k == "warp_off" and not settings.get("warp_pairs")) \
                 or (k == "change_mild" and not settings.get("family_changes")) \
                 or (k == "hand_text" and (v == "both" or not settings.get("hand_weight"))) \
                 or (k in ("pair_batch", "direction_weight", "direction_both") and not settings.get("pairs")):
@@ -1081,6 +1207,19 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
                f"from \"an X\") were held at a cosine of at most −{settings.get('opposite_margin', 0.5):g} "
                f"(`directions.opposite_loss`, weight {settings['opposite_sizes']:g}), so that a stretch scores "
                "against \"flat\"" if settings.get("opposite_sizes") else "")
+            + (f"; each noun's text changes of a deformation (\"an X\" → \"a twisted X\", bent, tapered) were held at "
+               f"a cosine of at most {settings.get('distinct_margin', 0.2):g} to those of its other one-word attributes "
+               f"(`train_bundled.distinct_rows`, `directions.opposite_loss`, weight {settings['distinct_deforms']:g}), "
+               "so that a change a run makes for any attribute scores nothing on the twist"
+               if settings.get("distinct_deforms") else "")
+            + (f"; {settings['warp_pairs']} objects were rendered plain and with a part warped (`families.part_warp`: "
+               "legs spread or bowed) from the same views, and each warp's image change was held at a zero cosine "
+               "to its family's twisted, bent and tapered text changes (`directions.hold_off_loss`, weight "
+               f"{settings.get('warp_off', 1.0):g}), so that a run buys no twist by spreading a chair's legs"
+               if settings.get("warp_pairs") else "")
+            + (f"; {settings['low_twists']:.0%} of the objects' \"a twisted X\" images were twisted 9–92° "
+               "(`families.FAINT` and `MILD`, half each) instead of 92–149°, the angles a run passes through"
+               if settings.get("low_twists") else "")
             + (f"; {settings['growth_pairs']} more pairs were one shape smaller and at full size in its framed "
                "views (a mesh a run grows, its source smaller), whose image change was held small against the "
                f"attribute pairs' (`directions.growth_loss`, weight {settings['growth_weight']:g}), so that growing "
@@ -1248,6 +1387,20 @@ def main():
                         "against 'a flat X' and 'a wide X' (directions.opposite_loss); needs --pairs; 0: off")
     p.add_argument("--opposite-margin", type=float, default=0.5, metavar="M",
                    help="--opposite-sizes holds each pair's cosine at most -M")
+    p.add_argument("--low-twists", type=float, default=0.0, metavar="S",
+                   help="share of the training objects' 'a twisted X' images twisted 9-92 degrees (families.FAINT and "
+                        "MILD, half each) instead of 92-149: the angles a run passes through; needs --objects")
+    p.add_argument("--warp-pairs", type=int, default=0, metavar="N",
+                   help="render N objects plain and with a part warped (families.part_warp: legs spread or bowed), "
+                        "whose image change is held off their family's twisted, bent and tapered text changes; "
+                        "needs --pairs; 0: off")
+    p.add_argument("--warp-off", type=float, default=1.0, metavar="W", help="weight of --warp-pairs' loss")
+    p.add_argument("--distinct-deforms", type=float, default=0.0, metavar="W",
+                   help="weight of a loss holding each noun's text change of a deformation ('a twisted X' from "
+                        "'an X'; bent, tapered) apart from its other one-word attributes' (train_bundled.distinct_rows); "
+                        "needs --pairs; 0: off")
+    p.add_argument("--distinct-margin", type=float, default=0.2, metavar="M",
+                   help="--distinct-deforms holds each pair's cosine at most M")
     p.add_argument("--contrast", type=int, default=0, metavar="N",
                    help="N objects rendered plain, twisted and with a size from the same cameras: each twist's text "
                         "change must score the twist's image change above the same object's size change, and the "
