@@ -179,6 +179,7 @@ def test_a_hand_option_without_the_hand_loss_is_refused_in_one_line(tmp_path, fl
     (["--opposite-sizes", "1"], "--opposite-sizes needs --pairs N > 0 (it shapes the direction loss's text changes)"),
     (["--distinct-deforms", "1"], "--distinct-deforms needs --pairs N > 0 (it shapes the direction loss's text changes)"),
     (["--warp-pairs", "2"], "--warp-pairs needs --pairs N > 0 (it scores changes on the direction loss's text changes)"),
+    (["--low-twists", "0.5"], "--low-twists needs --objects N > 0 (it changes the objects' twisted images)"),
     (["--contrast", "4"], "--contrast needs --pairs N > 0 (it scores changes on the direction loss's text changes)"),
     (["--pairs", "2", "--contrast-images", "1"],
      "--contrast-images needs --contrast N > 0 (it scores the contrast triplets' images)"),

@@ -686,6 +686,8 @@ def train(args):
                          "(they join the direction loss's pairs)")
     if args.opposite_sizes and not args.pairs:
         raise SystemExit("--opposite-sizes needs --pairs N > 0 (it shapes the direction loss's text changes)")
+    if args.low_twists and not args.objects:
+        raise SystemExit("--low-twists needs --objects N > 0 (it changes the objects' twisted images)")
     if args.warp_pairs and not args.pairs:
         raise SystemExit("--warp-pairs needs --pairs N > 0 (it scores changes on the direction loss's text changes)")
     if args.distinct_deforms and not args.pairs:
