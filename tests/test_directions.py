@@ -213,7 +213,7 @@ def test_growth_loss_is_the_growth_changes_size_against_the_attribute_changes():
     growth = torch.tensor([[3.0, 4.0], [0.0, 0.0]], requires_grad=True)  # squared norms 25 and 0
     attrs = torch.tensor([[1.0, 0.0], [0.0, 2.0], [1.0, 1.0]], requires_grad=True)  # 1, 4, 2
     loss = growth_loss(growth, attrs)
-    assert float(loss) == pytest.approx(12.5 / (7 / 3))
+    assert float(loss.detach()) == pytest.approx(12.5 / (7 / 3))
     loss.backward()
     assert attrs.grad is None or not attrs.grad.any()  # the attribute changes are the yardstick, not moved
     assert growth.grad[0].norm() > 0 and float(growth_loss(torch.zeros(2, 2), attrs)) == 0.0
