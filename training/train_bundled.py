@@ -666,11 +666,12 @@ def distinct_rows(captions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         plain = index.get(caption(noun))
         if plain is None:
             continue
-        words = [(w, i) for w, i in ((w, index.get(caption(noun, w) if w in SIZES else caption(noun, None, w)))
-                                     for w in SIZES + DEFORMS + SURFACES)
-                 if i is not None and captions[i].split()[-1] == noun]
-        for i in (i for _, i in words):
-            rows.setdefault(i, (len(rows), plain))
+        words = []  # (attribute, caption index) of the noun's one-word attributes that are trained on
+        for w in SIZES + DEFORMS + SURFACES:
+            i = index.get(caption(noun, w) if w in SIZES else caption(noun, None, w))
+            if i is not None and captions[i].split()[-1] == noun:  # a flat cylinder is "a disc"
+                words.append((w, i))
+                rows.setdefault(i, (len(rows), plain))
         pairs += [(rows[i][0], rows[j][0]) for k, (a, i) in enumerate(words) for b, j in words[k + 1:]
                   if a in DEFORMS or b in DEFORMS]
     return (np.array(list(rows), dtype=np.int64), np.array([p for _, p in rows.values()], dtype=np.int64),
