@@ -22,6 +22,12 @@ higher below 1 than above it pulls the shape flat. ``--splays a``: the shape wit
 directional columns should be about 0. ``--runs``: meshes a run wrote from ``--mesh`` (its snapshots,
 its result: the same vertices), as a run sees them, so that what a run made is scored beside the
 straight deformations. ``--attributes``: the prompts' attributes (default tall, flat, twisted).
+The second column is what the run's identity regulariser charges for each mesh: α·(mean (J − I)² of
+the deformed mesh's Jacobians G·V, less the source's), α the demo preset's, G the source's
+``igl.grad`` (the least a run's Jacobians can cost to make that mesh, near enough). A run buys the
+score a deformation's directional column gives at the cost this column gives, so that the ratio of
+the two says which change a run makes first (on chair2, legs spread by 0.15 cost 0.0038 and score
+0.19 on "a twisted chair"; a 15° twist costs 0.0048 and scores 0.08).
 One table per weights file (default: the shipped).
 """
 from __future__ import annotations
@@ -30,6 +36,7 @@ import argparse
 import sys
 from pathlib import Path
 
+import igl
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -37,9 +44,11 @@ import torch.nn.functional as F
 # the repository root, so that training.families imports when this file is run as a script
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from mideform.config import resolve_config
 from mideform.geometry import load_mesh, normalize
+from mideform.geometry.jacobians import unstack
 from mideform.geometry.shapes import icosphere
-from mideform.guidance.losses import clip_loss, delta_clip_loss
+from mideform.guidance.losses import clip_loss, delta_clip_loss, identity_loss
 from mideform.render.cameras import sample_cameras, scaled
 from mideform.render.colour import linear_to_srgb
 from mideform.render.renderer import Renderer
@@ -61,12 +70,28 @@ def embed(enc, renderer, V: np.ndarray, cams, seed: int) -> torch.Tensor:
         return enc.encode_image(linear_to_srgb(torch.stack(imgs).permute(0, 3, 1, 2)))
 
 
+def identity_cost(P: np.ndarray, F0: np.ndarray, alpha: float):
+    """V (n,3) -> α·(identity_loss(G V) − identity_loss(G P)): what a run's identity regulariser
+    charges for turning P (n,3), F0 (m,3) into V, through the Jacobians G V of V (G = igl.grad of P)."""
+    G = igl.grad(P, F0)
+
+    def loss(V: np.ndarray) -> float:
+        return float(identity_loss(unstack(torch.from_numpy(np.asarray(G @ V)), len(F0))))
+
+    plain = loss(P)
+    return lambda V: alpha * (loss(V) - plain)
+
+
 def probe(enc, views: int, res: int, P: np.ndarray, F0: np.ndarray, noun: str, seed: int = 1,
-          stretch=STRETCH, twist=TWIST, grow=(), splay=(), runs=(), attributes=ATTRIBUTES) -> list[dict]:
-    """One row per deformation of P (n,3), F0 (m,3): the cosine and directional scores of each prompt.
+          stretch=STRETCH, twist=TWIST, grow=(), splay=(), runs=(), attributes=ATTRIBUTES,
+          alpha: float | None = None) -> list[dict]:
+    """One row per deformation of P (n,3), F0 (m,3): its identity cost (``identity_cost``; ``alpha``,
+    default the demo preset's) and the cosine and directional scores of each prompt.
     ``twist``: signed degrees (a negative twist is the other hand's; 0 is the plain shape); ``grow``:
     factors of the whole shape; ``splay``: amounts of ``part_warp``'s spread of the lower part;
     ``runs``: (name, V (n,3)) of meshes of P's vertices in P's frame."""
+    alpha = resolve_config("demo").alpha if alpha is None else alpha
+    cost = identity_cost(P, F0, alpha)
     base = f"{'an' if noun[0] in 'aeiou' else 'a'} {noun}"
     prompts = tuple(f"a {a} {noun}" for a in attributes) + (("a cube",) if noun == "sphere" else ())
     renderer = Renderer(P, F0, res=res, spp=4)
@@ -86,7 +111,7 @@ def probe(enc, views: int, res: int, P: np.ndarray, F0: np.ndarray, noun: str, s
         cams = sample_cameras(np.random.default_rng(seed), views, extent=extent, framed=True, flip=0.5)
         own = [scaled(c, plain_extent / extent) for c in cams]  # the plain framed to its own size, as a run's
         img, src = embed(enc, renderer, V, cams, seed), embed(enc, renderer, P, own, seed)
-        row = {"deformation": name}
+        row = {"deformation": name, f"identity cost (α {alpha:g})": cost(V)}
         for p in prompts:
             row[f"cos '{p}'"] = float(-clip_loss(F.normalize(img, dim=-1), F.normalize(text[p], dim=-1)))
             row[f"dir '{p}'"] = float(-delta_clip_loss(img, src, text[p], text[base]))
@@ -139,10 +164,10 @@ def main():
     for w in a.weights:
         specs.BUNDLED_WEIGHTS = w or shipped  # bundled_encoder() reads the config beside the weights
         enc = load_encoder("bundled")
-        runs = [probe(enc, a.views, a.res, P, F0, a.noun, s, a.stretches, a.twists, a.grows, a.splays, runs,
-                      a.attributes) for s in a.seeds]
-        rows = [{k: v if k == "deformation" else float(np.mean([r[i][k] for r in runs])) for k, v in row.items()}
-                for i, row in enumerate(runs[0])]
+        tables = [probe(enc, a.views, a.res, P, F0, a.noun, s, a.stretches, a.twists, a.grows, a.splays, runs,
+                        a.attributes) for s in a.seeds]
+        rows = [{k: v if k == "deformation" else float(np.mean([t[i][k] for t in tables])) for k, v in row.items()}
+                for i, row in enumerate(tables[0])]
         print(f"\n{Path(w).resolve() if w else 'shipped weights'}: {a.mesh or 'sphere'}\n")
         print("| " + " | ".join(rows[0]) + " |\n|" + "---|" * len(rows[0]))
         for r in rows:

@@ -84,3 +84,39 @@ def test_a_runs_own_mesh_is_scored_in_its_sources_frame_and_a_strangers_is_refus
     bad = subprocess.run(args + ["--runs", str(other)], capture_output=True, text=True, timeout=600)
     assert bad.returncode != 0 and bad.stderr.strip().splitlines()[-1] == \
         f"{other} has 42 vertices, {src} 162: --runs needs meshes a run wrote from --mesh"
+
+
+def test_each_row_costs_what_the_runs_identity_regulariser_charges_for_it(direction_probe):
+    """The cost column is α·(identity loss of the deformed mesh's Jacobians G·V, less the source's):
+    nothing for the plain shape, more for a larger twist, and α times the loss's own change."""
+    import igl
+    import torch
+
+    from mideform.geometry.jacobians import unstack
+    from mideform.geometry.shapes import icosphere
+    from mideform.guidance.encoders import load_encoder
+    from mideform.guidance.losses import identity_loss
+    from training.families import twist_about_y
+
+    P, F0 = icosphere(2)
+    rows = direction_probe.probe(load_encoder("bundled"), 2, 32, P, F0, "vase", 1, (1.25,), (0, 15, 30), (),
+                                 attributes=("twisted",), alpha=2.0)
+    cost = {r["deformation"]: r["identity cost (α 2)"] for r in rows}
+    assert cost["0°"] == pytest.approx(0.0, abs=1e-12)
+    assert cost["30°"] > cost["15°"] > 0.0 and cost["×1.25"] > 0.0
+    G = igl.grad(P, F0)
+    J = [unstack(torch.from_numpy(np.asarray(G @ V)), len(F0)) for V in (P, twist_about_y(P, np.radians(30)))]
+    assert cost["30°"] == pytest.approx(2.0 * float(identity_loss(J[1]) - identity_loss(J[0])), rel=1e-9)
+
+
+def test_every_weights_file_gets_its_own_table():
+    """``--weights A B`` prints a table for each (the second used to be scored with the first's rows
+    as its run meshes)."""
+    from mideform.guidance.encoders.specs import BUNDLED_WEIGHTS
+
+    out = subprocess.run([sys.executable, str(SCRIPT), "--views", "2", "--res", "32", "--twists", "0", "30",
+                          "--stretches", "--grows", "--weights", str(BUNDLED_WEIGHTS), str(BUNDLED_WEIGHTS)],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    tables = [line for line in out.stdout.splitlines() if line.startswith("| 30° |")]
+    assert len(tables) == 2 and tables[0] == tables[1]  # the same weights, the same cameras: the same row
