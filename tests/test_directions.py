@@ -110,6 +110,21 @@ def test_contrast_loss_asks_each_text_change_for_its_own_change_of_the_same_obje
     assert change.grad[0, 0] < 0 < change.grad[0, 1]  # descending turns the twist's change towards the twist
 
 
+def test_a_one_sided_contrast_asks_the_twists_text_change_for_the_twist_over_a_warp():
+    """``second_dirs`` None (``--contrast-warps``: a warp has no caption): only the twist's text change
+    is scored, on the twist's change against the warp's."""
+    twist, scale = torch.tensor([[1.0, 0.0]]), torch.tensor(10.0)
+    alike = contrast_loss(torch.tensor([[1.0, 1.0]]), torch.tensor([[1.0, 1.0]]), twist, None, scale).item()
+    assert alike == pytest.approx(np.log(2.0))
+    apart = contrast_loss(torch.tensor([[2.0, 0.0]]), torch.tensor([[0.0, 3.0]]), twist, None, scale).item()
+    assert apart == pytest.approx(np.log1p(np.exp(-10.0)), rel=1e-2)
+    warp_wins = contrast_loss(torch.tensor([[0.0, 3.0]]), torch.tensor([[2.0, 0.0]]), twist, None, scale).item()
+    assert warp_wins == pytest.approx(10.0 + np.log1p(np.exp(-10.0)))
+    warp = torch.tensor([[1.0, 1.0]], requires_grad=True)
+    contrast_loss(torch.tensor([[1.0, 1.0]]), warp, twist, None, scale).backward()
+    assert warp.grad[0, 0] > 0  # descending turns the warp's change away from the twist's direction
+
+
 def test_contrast_image_loss_asks_each_caption_for_its_own_image_of_the_object():
     e = torch.eye(3)
     plain, twisted, flat = e[[0]], e[[1]], e[[2]]

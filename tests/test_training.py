@@ -103,11 +103,11 @@ def test_training_on_objects_with_generic_captions_scores_every_split(tmp_path):
     assert "CC0" in md and "spot" in md and "--objects 9" in md and "--generic 0.3" in md
 
 
-def test_training_with_warps_distinct_deformations_and_low_twists_reports_them(tmp_path):
+def test_training_with_warps_distinct_deformations_low_twists_and_warped_contrasts_reports_them(tmp_path):
     proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "2", "--shapes", "6", "--objects", "9",
                            "--held-out", "4", "--held-out-objects", "3", "--held-out-instances", "1", "--pairs", "4",
                            "--pair-batch", "2", "--warp-pairs", "3", "--warp-off", "2", "--distinct-deforms", "1",
-                           "--low-twists", "0.5",
+                           "--low-twists", "0.5", "--contrast", "2", "--contrast-warps",
                            "--eval-every", "0", "--batch", "6", "--res", "32", "--views", "1",
                            "--reference-meshes", str(tmp_path / "none"), "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=1800)
@@ -118,6 +118,8 @@ def test_training_with_warps_distinct_deformations_and_low_twists_reports_them(t
     assert "--warp-pairs 3 --warp-off 2.0" in md and "3 objects were rendered plain and with a part warped" in md
     assert "--distinct-deforms 1.0 --distinct-margin 0.2" in md and "held at a cosine of at most 0.2" in md
     assert "--low-twists 0.5" in md and "50% of the objects' \"a twisted X\" images were twisted 9–92°" in md
+    assert all("contrast_loss" in c for c in meta["curve"])
+    assert "--contrast 2 --contrast-weight 1.0 --contrast-warps" in md and "twisted and with a part warped" in md
 
 
 def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
@@ -183,6 +185,10 @@ def test_a_hand_option_without_the_hand_loss_is_refused_in_one_line(tmp_path, fl
     (["--contrast", "4"], "--contrast needs --pairs N > 0 (it scores changes on the direction loss's text changes)"),
     (["--pairs", "2", "--contrast-images", "1"],
      "--contrast-images needs --contrast N > 0 (it scores the contrast triplets' images)"),
+    (["--pairs", "2", "--contrast-warps"],
+     "--contrast-warps needs --contrast N > 0 (it changes the contrast triplets' third image)"),
+    (["--pairs", "2", "--contrast", "2", "--contrast-warps", "--contrast-images", "1"],
+     "--contrast-images needs a caption for each image: a warped object has none (leave out --contrast-warps)"),
 ])
 def test_a_trial_loss_without_the_data_it_scores_is_refused_in_one_line(tmp_path, flags, message):
     proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "2", *flags,
@@ -274,6 +280,21 @@ def test_low_twists_twist_the_objects_twisted_images_less_and_nothing_else():
         assert 92 <= angle(usual, twisted, seed) <= 149 and 9 <= angle(low, twisted, seed) <= 92
         assert np.array_equal(usual.object_shape(tall, np.random.default_rng(seed))[0],
                               low.object_shape(tall, np.random.default_rng(seed))[0])
+
+
+def test_a_warped_contrast_changes_only_the_third_mesh():
+    """``contrast_meshes(warp=True)``: the object plain and twisted as without it (drawn first, from
+    the same stream), and the third a warp of the plain object, untwisted, instead of a resize."""
+    from mideform.evaluate.metrics import aspect_ratio, twist
+    from training.train_bundled import ShapeRenderer
+
+    sr = ShapeRenderer(16, 1)
+    plain, twisted, sized, _ = sr.contrast_meshes("chair", "tall", np.random.default_rng(3))
+    plain_w, twisted_w, warped, _ = sr.contrast_meshes("chair", "tall", np.random.default_rng(3), warp=True)
+    assert np.array_equal(plain, plain_w) and np.array_equal(twisted, twisted_w)
+    assert twist(plain, twisted) > 9.0 and twist(plain, warped) < 1.0
+    assert aspect_ratio(sized) > 1.05 * aspect_ratio(plain)  # the size's third is taller
+    assert np.abs(warped - plain).max() > 0.02 and abs(aspect_ratio(warped) / aspect_ratio(plain) - 1) < 0.3
 
 
 def test_warp_rows_hold_each_objects_warp_off_its_deformations():

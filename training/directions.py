@@ -139,11 +139,13 @@ def opposite_loss(directions: torch.Tensor, first: torch.Tensor, second: torch.T
 
 
 def contrast_loss(first_change: torch.Tensor, second_change: torch.Tensor, first_dirs: torch.Tensor,
-                  second_dirs: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+                  second_dirs: torch.Tensor | None, scale: torch.Tensor) -> torch.Tensor:
     """Two changes of one shape from the same cameras, E(first) − E(plain) and E(second) − E(plain)
     (P,d) each, and their unit text changes (P,d) each: each text change must score its own image
     change above the other one (a two-way cross-entropy at logit scale ``scale``, a scalar), mean
     over both text changes. 0 only in the limit; log 2 when the two changes score alike.
+    ``second_dirs`` None: the second change has no text (a warp no caption names), and only the
+    first text change is scored.
 
     What it is for: the direction loss compares a change with other shapes' changes, so a shape's
     own flattening may still score high on its twist's direction as long as the flattening scores
@@ -155,8 +157,10 @@ def contrast_loss(first_change: torch.Tensor, second_change: torch.Tensor, first
         return (F.normalize(change, dim=-1) * dirs).sum(-1)
 
     own = torch.stack([cos(first_change, first_dirs), cos(second_change, first_dirs)], 1)
-    other = torch.stack([cos(second_change, second_dirs), cos(first_change, second_dirs)], 1)
     zero = torch.zeros(len(own), dtype=torch.long)
+    if second_dirs is None:
+        return F.cross_entropy(scale * own, zero)
+    other = torch.stack([cos(second_change, second_dirs), cos(first_change, second_dirs)], 1)
     return 0.5 * (F.cross_entropy(scale * own, zero) + F.cross_entropy(scale * other, zero))
 
 

@@ -224,17 +224,26 @@ class ShapeRenderer:
         Va, _ = sphere_to(family, rng, mild=mild, turn=turn, rounded=self.rounded)
         return self._render_both(Vp, Va, self.sphere, rng, n_views)
 
-    def render_contrast(self, family, size, rng, n_views: int) -> tuple[list[np.ndarray], ...]:
-        """One object of ``family`` plain, twisted and with ``size`` (each at a mild or, half of the
-        time, a faint strength: ``families.MILD``, ``FAINT``), turned alike and seen from the same
-        cameras, backgrounds and noise, as a run compares its mesh's render with its source's.
-        Returns (plain views, twisted views, sized views)."""
+    def contrast_meshes(self, family, size, rng, warp: bool = False):
+        """(plain V (n,3), twisted V (n,3), sized V (n,3), their renderer): one object of ``family``
+        plain, twisted and with ``size`` (each at a mild or, half of the time, a faint strength:
+        ``families.MILD``, ``FAINT``), turned alike. ``warp``: the third with a part warped instead
+        (``families.part_warp``: legs spread or bowed, no attribute)."""
         turn = float(rng.uniform(0, 2 * np.pi))
         V0, F = object_mesh(family, rng, self.band)
         Vp = attribute_mesh(V0, F, None, None, rng, turn=turn)
         Vt = attribute_mesh(V0, F, None, "twisted", rng, turn=turn, weak=True, faint=bool(rng.random() < 0.5))
-        Vs = attribute_mesh(V0, F, size, None, rng, turn=turn, weak=True, faint=bool(rng.random() < 0.5))
-        return self._render_all((Vp, Vt, Vs), self._object_renderer(family, Vp, F), rng, n_views)
+        if warp:
+            Vs = normalize(part_warp(Vp, rng))[0]
+        else:
+            Vs = attribute_mesh(V0, F, size, None, rng, turn=turn, weak=True, faint=bool(rng.random() < 0.5))
+        return Vp, Vt, Vs, self._object_renderer(family, Vp, F)
+
+    def render_contrast(self, family, size, rng, n_views: int, warp: bool = False) -> tuple[list[np.ndarray], ...]:
+        """``contrast_meshes`` seen from the same cameras, backgrounds and noise, as a run compares its
+        mesh's render with its source's. Returns (plain views, twisted views, sized or warped views)."""
+        *shapes, r = self.contrast_meshes(family, size, rng, warp)
+        return self._render_all(shapes, r, rng, n_views)
 
     def render_warp(self, family, rng, n_views: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """One object of ``family`` plain and with a part warped (``families.part_warp``: legs spread
@@ -323,10 +332,11 @@ def contrast_choices(combos) -> list[tuple[int, int]]:
     return [(int(t), int(k)) for k, t in zip(sized, twist) if combos[k][0] in OBJECT_FAMILIES]
 
 
-def make_contrasts(combo_list, n, n_views, res, spp, seed, camera="framed"):
+def make_contrasts(combo_list, n, n_views, res, spp, seed, camera="framed", warp=False):
     """(plain, twisted, sized images (N,res,res,3) uint8 each, labels (N,2): the twisted and the sized
     combo's index in ``combo_list``) for ``n`` objects drawn from ``contrast_choices``
-    (``ShapeRenderer.render_contrast``)."""
+    (``ShapeRenderer.render_contrast``; ``warp``: the third image warped instead of sized, and its
+    label, the sized combo's, unused)."""
     choices = contrast_choices(combo_list)
     if not choices:
         raise SystemExit("--contrast needs an object family whose 'a twisted X', a size's 'a tall X' and 'an X' "
@@ -336,7 +346,7 @@ def make_contrasts(combo_list, n, n_views, res, spp, seed, camera="framed"):
     plain, twisted, sized, labels = [], [], [], []
     for c in tqdm(rng.integers(len(choices), size=n), desc="render contrasts", unit="object"):
         kt, ks = choices[c]
-        p, t, s = sr.render_contrast(combo_list[kt][0], combo_list[ks][1], rng, n_views)
+        p, t, s = sr.render_contrast(combo_list[kt][0], combo_list[ks][1], rng, n_views, warp=warp)
         plain, twisted, sized = plain + p, twisted + t, sized + s
         labels += [(kt, ks)] * len(p)
     return np.stack(plain), np.stack(twisted), np.stack(sized), np.array(labels, dtype=np.int64)
@@ -549,10 +559,12 @@ def _load_or_render_contrasts(args, train_c) -> tuple[dict, bool]:
     """The contrast triplets (``--contrast``), and whether they came from ``--cache``'s ``_contrast`` twin."""
     key = {k: getattr(args, k) for k in ("contrast", "views", "res", "spp", "held_out", "seed", "camera",
                                          "rounded_captions", "objects", "held_out_objects")}
+    if args.contrast_warps:  # a key without it stays that of the caches made before the flag
+        key["contrast_warps"] = True
 
     def render():
         plain, twisted, sized, labels = make_contrasts(train_c, args.contrast, args.views, args.res, args.spp,
-                                                       args.seed + 1300, args.camera)
+                                                       args.seed + 1300, args.camera, warp=args.contrast_warps)
         return dict(plain=plain, twisted=twisted, sized=sized, labels=labels)
 
     return _cached_renders(_cache_twin(args, "contrast"), key, render)
@@ -699,6 +711,11 @@ def train(args):
         raise SystemExit("--contrast needs --pairs N > 0 (it scores changes on the direction loss's text changes)")
     if args.contrast_images and not args.contrast:
         raise SystemExit("--contrast-images needs --contrast N > 0 (it scores the contrast triplets' images)")
+    if args.contrast_warps and not args.contrast:
+        raise SystemExit("--contrast-warps needs --contrast N > 0 (it changes the contrast triplets' third image)")
+    if args.contrast_warps and args.contrast_images:
+        raise SystemExit("--contrast-images needs a caption for each image: a warped object has none "
+                         "(leave out --contrast-warps)")
     if (args.hand_keep or args.hand_text != "both" or args.hand_unsized or args.hand_own) and not args.hand_weight:
         raise SystemExit("--hand-keep, --hand-text, --hand-unsized and --hand-own need --hand-weight W > 0 "
                          "(they change the hand loss)")
@@ -883,7 +900,8 @@ def train(args):
                 C = len(ci)
                 pl, tw, sz = (img_raw[c0 + j * C:c0 + (j + 1) * C] for j in range(3))
                 rows = dir_pos[torch.as_tensor(contrast["labels"][ci])]  # (C, 2): twisted, sized
-                loss_con = contrast_loss(tw - pl, sz - pl, dirs[rows[:, 0]], dirs[rows[:, 1]], dir_scale.exp())
+                loss_con = contrast_loss(tw - pl, sz - pl, dirs[rows[:, 0]],
+                                         None if args.contrast_warps else dirs[rows[:, 1]], dir_scale.exp())
                 loss = loss + args.contrast_weight * loss_con
                 if args.contrast_images:  # the captions' own cosines too: each picks its image of the three
                     caps = txt[torch.as_tensor(contrast["labels"][ci])]  # (C, 2, d): twisted, sized
@@ -1032,7 +1050,7 @@ def _command(settings: dict) -> str:
                           "family_changes", "faint_pairs", "hand_weight", "growth_pairs", "stretch_off", "opposite_sizes",
                           "distinct_deforms", "warp_pairs", "low_twists", "contrast", "contrast_images")
                     and not v) \
-                or (k in ("contrast_weight", "contrast_images") and not settings.get("contrast")) \
+                or (k in ("contrast_weight", "contrast_images", "contrast_warps") and not settings.get("contrast")) \
                 or (k == "growth_weight" and not settings.get("growth_pairs")) \
                 or (k == "opposite_margin" and not settings.get("opposite_sizes")) \
                 or (k == "distinct_margin" and not settings.get("distinct_deforms")) \
@@ -1227,10 +1245,15 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
                "views (a mesh a run grows, its source smaller), whose image change was held small against the "
                f"attribute pairs' (`directions.growth_loss`, weight {settings['growth_weight']:g}), so that growing "
                "the whole mesh buys no attribute" if settings.get("growth_pairs") else "")
-            + (f"; {settings['contrast']} objects were rendered plain, twisted and with a size from the same "
-               "views, and each text change had to score its own object's change above the other one "
-               f"(`directions.contrast_loss`, weight {settings.get('contrast_weight', 1.0):g}), so that a run "
-               "asked for a twist gains less by resizing"
+            + ((f"; {settings['contrast']} objects were rendered plain, twisted and with a part warped (legs "
+                "spread or bowed, `families.part_warp`) from the same views, and the twist's text change had "
+                "to score the twist's change above the warp's (`directions.contrast_loss`, one-sided, weight "
+                f"{settings.get('contrast_weight', 1.0):g}), so that a run asked for a twist gains less by "
+                "spreading legs" if settings.get("contrast_warps") else
+                f"; {settings['contrast']} objects were rendered plain, twisted and with a size from the same "
+                "views, and each text change had to score its own object's change above the other one "
+                f"(`directions.contrast_loss`, weight {settings.get('contrast_weight', 1.0):g}), so that a run "
+                "asked for a twist gains less by resizing")
                + (f", and each of the two changed captions had to pick its own image of the three (weight "
                   f"{settings['contrast_images']:g}, `directions.contrast_image_loss`)" if settings.get("contrast_images")
                   else "") if settings.get("contrast") else "")
@@ -1409,6 +1432,9 @@ def main():
                         "change must score the twist's image change above the same object's size change, and the "
                         "size's the other way (directions.contrast_loss; trial J, not used by the shipped weights)")
     p.add_argument("--contrast-weight", type=float, default=1.0, metavar="W", help="weight of --contrast's loss")
+    p.add_argument("--contrast-warps", action="store_true",
+                   help="with --contrast: the third image has a part warped (families.part_warp) instead of a size, "
+                        "and the twist's text change must score the twist's change above the warp's (trial R)")
     p.add_argument("--contrast-images", type=float, default=0.0, metavar="W",
                    help="with --contrast: each of the two changed captions must also pick its own image among the "
                         "object's three, with weight W (directions.contrast_image_loss)")
