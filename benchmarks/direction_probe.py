@@ -24,7 +24,7 @@ its result: the same vertices), as a run sees them, so that what a run made is s
 straight deformations. ``--attributes``: the prompts' attributes (default tall, flat, twisted).
 The second column is what the run's identity regulariser charges for each mesh: α·(mean (J − I)² of
 the deformed mesh's Jacobians G·V, less the source's), α the demo preset's, G the source's
-``igl.grad`` (the least a run's Jacobians can cost to make that mesh, near enough). A run buys the
+gradient operator (the least a run's Jacobians can cost to make that mesh, near enough). A run buys the
 score a deformation's directional column gives at the cost this column gives, so that the ratio of
 the two says which change a run makes first (on chair2, legs spread by 0.15 cost 0.0038 and score
 0.19 on "a twisted chair"; a 15° twist costs 0.0048 and scores 0.08).
@@ -36,7 +36,6 @@ import argparse
 import sys
 from pathlib import Path
 
-import igl
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -46,7 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mideform.config import resolve_config
 from mideform.geometry import load_mesh, normalize
-from mideform.geometry.jacobians import unstack
+from mideform.geometry.jacobians import gradient_operator, jacobians
 from mideform.geometry.shapes import icosphere
 from mideform.guidance.losses import clip_loss, delta_clip_loss, identity_loss
 from mideform.render.cameras import sample_cameras, scaled
@@ -72,11 +71,12 @@ def embed(enc, renderer, V: np.ndarray, cams, seed: int) -> torch.Tensor:
 
 def identity_cost(P: np.ndarray, F0: np.ndarray, alpha: float):
     """V (n,3) -> α·(identity_loss(G V) − identity_loss(G P)): what a run's identity regulariser
-    charges for turning P (n,3), F0 (m,3) into V, through the Jacobians G V of V (G = igl.grad of P)."""
-    G = igl.grad(P, F0)
+    charges for turning P (n,3), F0 (m,3) into V, through the Jacobians G V of V (G: the run's
+    ``gradient_operator`` of P, igl.grad with degenerate faces' rows zeroed)."""
+    G = gradient_operator(P, F0)
 
     def loss(V: np.ndarray) -> float:
-        return float(identity_loss(unstack(torch.from_numpy(np.asarray(G @ V)), len(F0))))
+        return float(identity_loss(torch.from_numpy(jacobians(G, V))))
 
     plain = loss(P)
     return lambda V: alpha * (loss(V) - plain)
