@@ -2,7 +2,8 @@
 
     python benchmarks/direction_probe.py [--weights A.safetensors B.safetensors …] [--views 12]
         [--mesh PATH --noun vase] [--twists -15 0 15 --stretches] [--grows 1.2] [--splays 0.15 0.3]
-        [--runs RUN/snapshots/iter_00025.obj RUN/result.obj] [--attributes twisted bent spiky] [--seeds 1 2 3]
+        [--runs RUN/snapshots/iter_00025.obj RUN/result.obj] [--noise 0.02 0.05 --noise-draws 6]
+        [--attributes twisted bent spiky] [--seeds 1 2 3]
 
 The unit sphere (or ``--mesh``, normalised as a run normalises it, y up) stretched along y by s
 (s < 1 flatter, s > 1 taller), twisted about y by a degrees from bottom to top, and grown by g in
@@ -21,7 +22,12 @@ higher below 1 than above it pulls the shape flat. ``--splays a``: the shape wit
 (``families.part_warp``; a chair's legs spread), a change that no caption names, so that its
 directional columns should be about 0. ``--runs``: meshes a run wrote from ``--mesh`` (its snapshots,
 its result: the same vertices), as a run sees them, so that what a run made is scored beside the
-straight deformations. ``--attributes``: the prompts' attributes (default tall, flat, twisted).
+straight deformations. ``--noise c``: random smooth deformations (``smooth_noise``: sums of
+low-frequency sines) each scaled to the identity cost c, one row the mean of ``--noise-draws`` of them
+and one their highest score: a change that no caption names, so that a model whose directional
+column is well above 0 here has a text change that any change satisfies, and its runs need not make
+the attribute (trial T's "a twisted chair" scored random changes as much as a 45° twist,
+``objects_directions.md`` stage 18). ``--attributes``: the prompts' attributes (default tall, flat, twisted).
 The second column is what the run's identity regulariser charges for each mesh: α·(mean (J − I)² of
 the deformed mesh's Jacobians G·V, less the source's), α the demo preset's, G the source's
 gradient operator (the least a run's Jacobians can cost to make that mesh, near enough). A run buys the
@@ -82,14 +88,35 @@ def identity_cost(P: np.ndarray, F0: np.ndarray, alpha: float):
     return lambda V: alpha * (loss(V) - plain)
 
 
+def smooth_noise(P: np.ndarray, cost, target: float, rng, waves: int = 6, freq: float = 2.5) -> np.ndarray:
+    """P (n,3) plus a random smooth displacement, a sum of ``waves`` sines of P's points (random
+    direction with ``freq`` radians per unit of P's size, random phase and amplitude vector), scaled so
+    that ``cost(V)`` (``identity_cost``'s) is ``target``. Returns V (n,3)."""
+    size = float(np.ptp(P, axis=0).max())
+    X = (P - P.mean(axis=0)) / size
+    D = np.zeros_like(P)
+    for _ in range(waves):
+        D += np.sin(X @ (rng.normal(size=3) * freq) + rng.uniform(0, 2 * np.pi))[:, None] * rng.normal(size=3)
+    D *= size / np.abs(D).max()
+    lo, hi = 0.0, 1.0
+    while cost(P + hi * D) < target:
+        hi *= 2
+    for _ in range(40):  # the cost is a quadratic in the amplitude, 0 at 0: bisect to its crossing
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if cost(P + mid * D) < target else (lo, mid)
+    return P + hi * D
+
+
 def probe(enc, views: int, res: int, P: np.ndarray, F0: np.ndarray, noun: str, seed: int = 1,
           stretch=STRETCH, twist=TWIST, grow=(), splay=(), runs=(), attributes=ATTRIBUTES,
-          alpha: float | None = None) -> list[dict]:
+          alpha: float | None = None, noise=(), noise_draws: int = 6) -> list[dict]:
     """One row per deformation of P (n,3), F0 (m,3): its identity cost (``identity_cost``; ``alpha``,
     default the demo preset's) and the cosine and directional scores of each prompt.
     ``twist``: signed degrees (a negative twist is the other hand's; 0 is the plain shape); ``grow``:
     factors of the whole shape; ``splay``: amounts of ``part_warp``'s spread of the lower part;
-    ``runs``: (name, V (n,3)) of meshes of P's vertices in P's frame."""
+    ``runs``: (name, V (n,3)) of meshes of P's vertices in P's frame; ``noise``: identity costs of
+    ``smooth_noise``'s deformations, ``noise_draws`` of each (the same draws for every camera seed),
+    given as two rows, their mean and their highest score."""
     alpha = resolve_config("demo").alpha if alpha is None else alpha
     cost = identity_cost(P, F0, alpha)
     base = f"{'an' if noun[0] in 'aeiou' else 'a'} {noun}"
@@ -102,6 +129,8 @@ def probe(enc, views: int, res: int, P: np.ndarray, F0: np.ndarray, noun: str, s
     shapes += [(f"splay {a:g}", part_warp(P, np.random.default_rng(0), "splay", amount=a, cut=0.45, top=False,
                                           inward=False)) for a in splay]
     shapes += list(runs)
+    shapes += [(f"noise {c:g} #{k}", smooth_noise(P, cost, c, np.random.default_rng(k)))
+               for c in noise for k in range(noise_draws)]
     if noun == "sphere":
         on_cube = _base("box", P / np.linalg.norm(P, axis=1, keepdims=True))  # each point pushed out onto the cube
         shapes += [(f"cube {t:.0%}", (1 - t) * P + t * on_cube) for t in CUBE]
@@ -116,6 +145,12 @@ def probe(enc, views: int, res: int, P: np.ndarray, F0: np.ndarray, noun: str, s
             row[f"cos '{p}'"] = float(-clip_loss(F.normalize(img, dim=-1), F.normalize(text[p], dim=-1)))
             row[f"dir '{p}'"] = float(-delta_clip_loss(img, src, text[p], text[base]))
         rows.append(row)
+    for c in noise:
+        draws = [r for r in rows if r["deformation"].startswith(f"noise {c:g} #")]
+        rows = [r for r in rows if r not in draws]
+        for what, pick in (("mean", np.mean), ("highest", np.max)):
+            rows.append({k: f"noise {c:g} ({what} of {len(draws)})" if k == "deformation" else
+                         float(pick([d[k] for d in draws])) for k in draws[0]})
     return rows
 
 
@@ -135,11 +170,16 @@ def main():
                    help="amounts of a spread of the lower part (families.part_warp; none: no rows)")
     p.add_argument("--runs", nargs="*", default=(), metavar="MESH",
                    help="meshes a run wrote from --mesh (snapshots, result), scored as rows")
+    p.add_argument("--noise", nargs="*", type=float, default=(), metavar="COST",
+                   help="random smooth deformations at these identity costs (none: no rows)")
+    p.add_argument("--noise-draws", type=int, default=6, help="random deformations at each --noise cost")
     p.add_argument("--attributes", nargs="+", default=ATTRIBUTES, help="the prompts' attributes: 'a ATTR NOUN'")
     p.add_argument("--seeds", nargs="+", type=int, default=[1], help="camera seeds; the table is their mean")
     a = p.parse_args()
     if a.runs and not a.mesh:
         raise SystemExit("--runs needs the --mesh they were made from")
+    if a.noise and (a.noise_draws < 1 or min(a.noise) <= 0):
+        raise SystemExit("--noise needs costs above 0 and --noise-draws of at least 1")
     runs = ()
     if a.mesh:
         m = load_mesh(a.mesh)
@@ -165,7 +205,7 @@ def main():
         specs.BUNDLED_WEIGHTS = w or shipped  # bundled_encoder() reads the config beside the weights
         enc = load_encoder("bundled")
         tables = [probe(enc, a.views, a.res, P, F0, a.noun, s, a.stretches, a.twists, a.grows, a.splays, runs,
-                        a.attributes) for s in a.seeds]
+                        a.attributes, noise=a.noise, noise_draws=a.noise_draws) for s in a.seeds]
         rows = [{k: v if k == "deformation" else float(np.mean([t[i][k] for t in tables])) for k, v in row.items()}
                 for i, row in enumerate(tables[0])]
         print(f"\n{Path(w).resolve() if w else 'shipped weights'}: {a.mesh or 'sphere'}\n")

@@ -120,3 +120,29 @@ def test_every_weights_file_gets_its_own_table():
     assert out.returncode == 0, out.stderr[-2000:]
     tables = [line for line in out.stdout.splitlines() if line.startswith("| 30° |")]
     assert len(tables) == 2 and tables[0] == tables[1]  # the same weights, the same cameras: the same row
+
+
+def test_random_smooth_deformations_cost_what_is_asked_and_their_rows_are_the_mean_and_highest_of_the_draws(
+        direction_probe):
+    """``smooth_noise`` scales a random smooth displacement to the asked identity cost; ``--noise``'s
+    two rows are the mean and the highest of its draws, each scored as a run's mesh would be."""
+    from mideform.geometry.shapes import icosphere
+    from mideform.guidance.encoders import load_encoder
+
+    P, F0 = icosphere(2)
+    cost = direction_probe.identity_cost(P, F0, 4.5)
+    draws = [direction_probe.smooth_noise(P, cost, 0.03, np.random.default_rng(k)) for k in range(2)]
+    for V in draws:
+        assert cost(V) == pytest.approx(0.03, rel=1e-6)
+    assert not np.allclose(draws[0], draws[1])
+    enc = load_encoder("bundled")
+    rows = direction_probe.probe(enc, 2, 32, P, F0, "vase", 1, (), (), (), attributes=("twisted",), noise=(0.03,),
+                                 noise_draws=2)
+    as_runs = direction_probe.probe(enc, 2, 32, P, F0, "vase", 1, (), (), (), attributes=("twisted",),
+                                    runs=[(f"draw {k}", V) for k, V in enumerate(draws)])
+    by_name = {r["deformation"]: r for r in rows}
+    assert list(by_name) == ["noise 0.03 (mean of 2)", "noise 0.03 (highest of 2)"]
+    scores = [r["dir 'a twisted vase'"] for r in as_runs]
+    assert scores[0] != pytest.approx(scores[1])
+    assert by_name["noise 0.03 (mean of 2)"]["dir 'a twisted vase'"] == pytest.approx(np.mean(scores), abs=1e-6)
+    assert by_name["noise 0.03 (highest of 2)"]["dir 'a twisted vase'"] == pytest.approx(max(scores), abs=1e-6)
