@@ -22,8 +22,8 @@ higher below 1 than above it pulls the shape flat. ``--splays a``: the shape wit
 (``families.part_warp``; a chair's legs spread), a change that no caption names, so that its
 directional columns should be about 0. ``--runs``: meshes a run wrote from ``--mesh`` (its snapshots,
 its result: the same vertices), as a run sees them, so that what a run made is scored beside the
-straight deformations. ``--noise c``: random smooth deformations (``smooth_noise``: sums of
-low-frequency sines) each scaled to the identity cost c, one row the mean of ``--noise-draws`` of them
+straight deformations. ``--noise c``: random smooth deformations (``smooth_noise``: ``families.smooth_displacement``'s
+sums of low-frequency sines) each scaled to the identity cost c, one row the mean of ``--noise-draws`` of them
 and one their highest score: a change that no caption names, so that a model whose directional
 column is well above 0 here has a text change that any change satisfies, and its runs need not make
 the attribute (trial T's "a twisted chair" scored random changes as much as a 45° twist,
@@ -57,7 +57,7 @@ from mideform.guidance.losses import clip_loss, delta_clip_loss, identity_loss
 from mideform.render.cameras import sample_cameras, scaled
 from mideform.render.colour import linear_to_srgb
 from mideform.render.renderer import Renderer
-from training.families import _base, part_warp, twist_about_y
+from training.families import _base, part_warp, smooth_displacement, twist_about_y
 
 STRETCH = (0.6, 0.8, 0.9, 1.1, 1.25, 1.6)
 TWIST = (30, 60, 120)  # degrees from bottom to top
@@ -88,16 +88,10 @@ def identity_cost(P: np.ndarray, F0: np.ndarray, alpha: float):
     return lambda V: alpha * (loss(V) - plain)
 
 
-def smooth_noise(P: np.ndarray, cost, target: float, rng, waves: int = 6, freq: float = 2.5) -> np.ndarray:
-    """P (n,3) plus a random smooth displacement, a sum of ``waves`` sines of P's points (random
-    direction with ``freq`` radians per unit of P's size, random phase and amplitude vector), scaled so
-    that ``cost(V)`` (``identity_cost``'s) is ``target``. Returns V (n,3)."""
-    size = float(np.ptp(P, axis=0).max())
-    X = (P - P.mean(axis=0)) / size
-    D = np.zeros_like(P)
-    for _ in range(waves):
-        D += np.sin(X @ (rng.normal(size=3) * freq) + rng.uniform(0, 2 * np.pi))[:, None] * rng.normal(size=3)
-    D *= size / np.abs(D).max()
+def smooth_noise(P: np.ndarray, cost, target: float, rng) -> np.ndarray:
+    """P (n,3) plus ``families.smooth_displacement`` scaled so that ``cost(V)`` (``identity_cost``'s)
+    is ``target``. Returns V (n,3)."""
+    D = smooth_displacement(P, rng)
     lo, hi = 0.0, 1.0
     while cost(P + hi * D) < target:
         hi *= 2

@@ -122,6 +122,21 @@ def test_training_with_warps_distinct_deformations_low_twists_and_warped_contras
     assert "--contrast 2 --contrast-weight 1.0 --contrast-warps" in md and "twisted and with a part warped" in md
 
 
+def test_training_with_noised_contrasts_reports_them(tmp_path):
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "6", "--objects", "9",
+                           "--held-out", "4", "--held-out-objects", "3", "--held-out-instances", "1", "--pairs", "4",
+                           "--pair-batch", "2", "--contrast", "2", "--contrast-noise", "--eval-every", "0",
+                           "--batch", "6", "--res", "32", "--views", "1",
+                           "--reference-meshes", str(tmp_path / "none"), "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=1800)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    meta = json.loads((tmp_path / "bundled.json").read_text())
+    assert all("contrast_loss" in c for c in meta["curve"])
+    md = (tmp_path / "bundled.md").read_text()
+    assert "--contrast 2 --contrast-weight 1.0 --contrast-noise" in md
+    assert "twisted and moved by a random smooth displacement" in md and "part warped" not in md
+
+
 def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
     from training.directions import plain_index
     from training.train_bundled import split_combos
@@ -189,6 +204,12 @@ def test_a_hand_option_without_the_hand_loss_is_refused_in_one_line(tmp_path, fl
      "--contrast-warps needs --contrast N > 0 (it changes the contrast triplets' third image)"),
     (["--pairs", "2", "--contrast", "2", "--contrast-warps", "--contrast-images", "1"],
      "--contrast-images needs a caption for each image: a warped object has none (leave out --contrast-warps)"),
+    (["--pairs", "2", "--contrast-noise"],
+     "--contrast-noise needs --contrast N > 0 (it changes the contrast triplets' third image)"),
+    (["--pairs", "2", "--contrast", "2", "--contrast-noise", "--contrast-warps"],
+     "--contrast-noise and --contrast-warps each choose the contrast's third image: give one"),
+    (["--pairs", "2", "--contrast", "2", "--contrast-noise", "--contrast-images", "1"],
+     "--contrast-images needs a caption for each image: a randomly moved object has none (leave out --contrast-noise)"),
 ])
 def test_a_trial_loss_without_the_data_it_scores_is_refused_in_one_line(tmp_path, flags, message):
     proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "2", *flags,
@@ -295,6 +316,25 @@ def test_a_warped_contrast_changes_only_the_third_mesh():
     assert twist(plain, twisted) > 9.0 and twist(plain, warped) < 1.0
     assert aspect_ratio(sized) > 1.05 * aspect_ratio(plain)  # the size's third is taller
     assert np.abs(warped - plain).max() > 0.02 and abs(aspect_ratio(warped) / aspect_ratio(plain) - 1) < 0.3
+
+
+def test_a_noised_contrast_moves_only_the_third_mesh_smoothly_and_untwisted():
+    """``contrast_meshes(noise=True)``: the object plain and twisted as without it, and the third the
+    plain object moved by a random smooth displacement (neighbouring vertices move alike), untwisted."""
+    from mideform.evaluate.metrics import twist
+    from training.train_bundled import ShapeRenderer
+
+    sr = ShapeRenderer(16, 1)
+    plain, twisted, _, _ = sr.contrast_meshes("chair", "tall", np.random.default_rng(3))
+    plain_n, twisted_n, moved, _ = sr.contrast_meshes("chair", "tall", np.random.default_rng(3), noise=True)
+    assert np.array_equal(plain, plain_n) and np.array_equal(twisted, twisted_n)
+    assert twist(plain, moved) < 3.0 < 9.0 < twist(plain, twisted)
+    D = moved - plain
+    assert 0.005 < np.abs(D).max() < 0.2
+    gap = np.linalg.norm(plain[:, None] - plain[None, :200], axis=-1)  # (n, 200)
+    i, j = np.nonzero((gap > 0) & (gap < 0.1))  # pairs of distinct near points (800-odd)
+    assert len(i) > 100
+    assert np.abs(D[i] - D[j]).max() < 0.25 * np.abs(D).max()  # smooth: they move alike (per-vertex noise: ~1.4)
 
 
 def test_warp_rows_hold_each_objects_warp_off_its_deformations():

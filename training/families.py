@@ -172,6 +172,27 @@ def twist_about_y(V: np.ndarray, angle: float) -> np.ndarray:
     return np.c_[x * np.cos(a) - z * np.sin(a), y, x * np.sin(a) + z * np.cos(a)]
 
 
+NOISE_AMOUNT = (0.01, 0.05)  # smooth_displacement's largest push in training, of the shape's size
+
+
+def smooth_displacement(V: np.ndarray, rng: np.random.Generator, waves: int = 6, freq: float = 2.5) -> np.ndarray:
+    """A random smooth displacement of V (n,3): a sum of ``waves`` sines of the points (each with a
+    random direction of ``freq`` radians per unit of V's size, a random phase and a random amplitude
+    vector), scaled so that its largest component is V's size (the largest extent). Returns D (n,3):
+    ``V + a * D`` moves no point by more than a of the size in any axis, in no way any caption names.
+
+    What it is for: a text change that random changes like this satisfy (trial T's "a twisted
+    chair", stage 18 of ``benchmarks/results/objects_directions.md``) lets a run score without making
+    the attribute; ``direction_probe.py --noise`` scores them, ``train_bundled.py --contrast-noise``
+    ranks the twist above them."""
+    size = float(np.ptp(V, axis=0).max())
+    X = (V - V.mean(axis=0)) / size
+    D = np.zeros_like(V, dtype=np.float64)
+    for _ in range(waves):
+        D += np.sin(X @ (rng.normal(size=3) * freq) + rng.uniform(0, 2 * np.pi))[:, None] * rng.normal(size=3)
+    return D * (size / np.abs(D).max())
+
+
 WARPS = ("splay", "bow")  # part_warp's kinds
 WARP_AMOUNT = (0.1, 0.3)  # its largest displacement, of the shape's half size
 

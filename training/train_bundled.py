@@ -51,7 +51,8 @@ from mideform.render.renderer import Renderer
 from mideform.geometry.shapes import icosphere
 from mideform.geometry.normalization import normalize
 from training.families import (DEFORMS, FAMILIES, FLAT_FACED, MILD, MILD_SURFACE, ROUNDED, ROUNDNESS, SIZES, SURFACES,
-                               CHANGE_FAMILIES, _roundness, attributed_shape, caption, part_warp, sphere_to, torus)
+                               CHANGE_FAMILIES, NOISE_AMOUNT, _roundness, attributed_shape, caption, part_warp,
+                               smooth_displacement, sphere_to, torus)
 from training.directions import (direction_logits, direction_loss, direction_retrieval, growth_loss, hand_loss,
                                  hold_off_loss, opposite_loss, contrast_loss, contrast_image_loss,
                                  pair_batch, plain_combos, plain_index, text_directions)
@@ -224,25 +225,29 @@ class ShapeRenderer:
         Va, _ = sphere_to(family, rng, mild=mild, turn=turn, rounded=self.rounded)
         return self._render_both(Vp, Va, self.sphere, rng, n_views)
 
-    def contrast_meshes(self, family, size, rng, warp: bool = False):
+    def contrast_meshes(self, family, size, rng, warp: bool = False, noise: bool = False):
         """(plain V (n,3), twisted V (n,3), sized V (n,3), their renderer): one object of ``family``
         plain, twisted and with ``size`` (each at a mild or, half of the time, a faint strength:
         ``families.MILD``, ``FAINT``), turned alike. ``warp``: the third with a part warped instead
-        (``families.part_warp``: legs spread or bowed, no attribute)."""
+        (``families.part_warp``: legs spread or bowed, no attribute); ``noise``: the third moved by a
+        random smooth displacement (``families.smooth_displacement``, up to ``NOISE_AMOUNT`` of its size)."""
         turn = float(rng.uniform(0, 2 * np.pi))
         V0, F = object_mesh(family, rng, self.band)
         Vp = attribute_mesh(V0, F, None, None, rng, turn=turn)
         Vt = attribute_mesh(V0, F, None, "twisted", rng, turn=turn, weak=True, faint=bool(rng.random() < 0.5))
         if warp:
             Vs = normalize(part_warp(Vp, rng))[0]
+        elif noise:
+            Vs = normalize(Vp + rng.uniform(*NOISE_AMOUNT) * smooth_displacement(Vp, rng))[0]
         else:
             Vs = attribute_mesh(V0, F, size, None, rng, turn=turn, weak=True, faint=bool(rng.random() < 0.5))
         return Vp, Vt, Vs, self._object_renderer(family, Vp, F)
 
-    def render_contrast(self, family, size, rng, n_views: int, warp: bool = False) -> tuple[list[np.ndarray], ...]:
+    def render_contrast(self, family, size, rng, n_views: int, warp: bool = False,
+                        noise: bool = False) -> tuple[list[np.ndarray], ...]:
         """``contrast_meshes`` seen from the same cameras, backgrounds and noise, as a run compares its
-        mesh's render with its source's. Returns (plain views, twisted views, sized or warped views)."""
-        *shapes, r = self.contrast_meshes(family, size, rng, warp)
+        mesh's render with its source's. Returns (plain views, twisted views, sized, warped or noised views)."""
+        *shapes, r = self.contrast_meshes(family, size, rng, warp, noise)
         return self._render_all(shapes, r, rng, n_views)
 
     def render_warp(self, family, rng, n_views: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -332,11 +337,11 @@ def contrast_choices(combos) -> list[tuple[int, int]]:
     return [(int(t), int(k)) for k, t in zip(sized, twist) if combos[k][0] in OBJECT_FAMILIES]
 
 
-def make_contrasts(combo_list, n, n_views, res, spp, seed, camera="framed", warp=False):
+def make_contrasts(combo_list, n, n_views, res, spp, seed, camera="framed", warp=False, noise=False):
     """(plain, twisted, sized images (N,res,res,3) uint8 each, labels (N,2): the twisted and the sized
     combo's index in ``combo_list``) for ``n`` objects drawn from ``contrast_choices``
-    (``ShapeRenderer.render_contrast``; ``warp``: the third image warped instead of sized, and its
-    label, the sized combo's, unused)."""
+    (``ShapeRenderer.render_contrast``; ``warp``, ``noise``: the third image warped or moved by a smooth
+    random displacement instead of sized, and its label, the sized combo's, unused)."""
     choices = contrast_choices(combo_list)
     if not choices:
         raise SystemExit("--contrast needs an object family whose 'a twisted X', a size's 'a tall X' and 'an X' "
@@ -346,7 +351,8 @@ def make_contrasts(combo_list, n, n_views, res, spp, seed, camera="framed", warp
     plain, twisted, sized, labels = [], [], [], []
     for c in tqdm(rng.integers(len(choices), size=n), desc="render contrasts", unit="object"):
         kt, ks = choices[c]
-        p, t, s = sr.render_contrast(combo_list[kt][0], combo_list[ks][1], rng, n_views, warp=warp)
+        p, t, s = sr.render_contrast(combo_list[kt][0], combo_list[ks][1], rng, n_views, warp=warp,
+                                   noise=noise)
         plain, twisted, sized = plain + p, twisted + t, sized + s
         labels += [(kt, ks)] * len(p)
     return np.stack(plain), np.stack(twisted), np.stack(sized), np.array(labels, dtype=np.int64)
@@ -561,10 +567,13 @@ def _load_or_render_contrasts(args, train_c) -> tuple[dict, bool]:
                                          "rounded_captions", "objects", "held_out_objects")}
     if args.contrast_warps:  # a key without it stays that of the caches made before the flag
         key["contrast_warps"] = True
+    if args.contrast_noise:
+        key["contrast_noise"] = True
 
     def render():
         plain, twisted, sized, labels = make_contrasts(train_c, args.contrast, args.views, args.res, args.spp,
-                                                       args.seed + 1300, args.camera, warp=args.contrast_warps)
+                                                       args.seed + 1300, args.camera, warp=args.contrast_warps,
+                                                       noise=args.contrast_noise)
         return dict(plain=plain, twisted=twisted, sized=sized, labels=labels)
 
     return _cached_renders(_cache_twin(args, "contrast"), key, render)
@@ -713,6 +722,13 @@ def train(args):
         raise SystemExit("--contrast-images needs --contrast N > 0 (it scores the contrast triplets' images)")
     if args.contrast_warps and not args.contrast:
         raise SystemExit("--contrast-warps needs --contrast N > 0 (it changes the contrast triplets' third image)")
+    if args.contrast_noise and not args.contrast:
+        raise SystemExit("--contrast-noise needs --contrast N > 0 (it changes the contrast triplets' third image)")
+    if args.contrast_noise and args.contrast_warps:
+        raise SystemExit("--contrast-noise and --contrast-warps each choose the contrast's third image: give one")
+    if args.contrast_noise and args.contrast_images:
+        raise SystemExit("--contrast-images needs a caption for each image: a randomly moved object has none "
+                         "(leave out --contrast-noise)")
     if args.contrast_warps and args.contrast_images:
         raise SystemExit("--contrast-images needs a caption for each image: a warped object has none "
                          "(leave out --contrast-warps)")
@@ -900,8 +916,9 @@ def train(args):
                 C = len(ci)
                 pl, tw, sz = (img_raw[c0 + j * C:c0 + (j + 1) * C] for j in range(3))
                 rows = dir_pos[torch.as_tensor(contrast["labels"][ci])]  # (C, 2): twisted, sized
+                one_sided = args.contrast_warps or args.contrast_noise  # a warp or noise has no caption
                 loss_con = contrast_loss(tw - pl, sz - pl, dirs[rows[:, 0]],
-                                         None if args.contrast_warps else dirs[rows[:, 1]], dir_scale.exp())
+                                         None if one_sided else dirs[rows[:, 1]], dir_scale.exp())
                 loss = loss + args.contrast_weight * loss_con
                 if args.contrast_images:  # the captions' own cosines too: each picks its image of the three
                     caps = txt[torch.as_tensor(contrast["labels"][ci])]  # (C, 2, d): twisted, sized
@@ -1250,6 +1267,11 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
                 "to score the twist's change above the warp's (`directions.contrast_loss`, one-sided, weight "
                 f"{settings.get('contrast_weight', 1.0):g}), so that a run asked for a twist gains less by "
                 "spreading legs" if settings.get("contrast_warps") else
+                f"; {settings['contrast']} objects were rendered plain, twisted and moved by a random smooth "
+                "displacement (`families.smooth_displacement`) from the same views, and the twist's text change "
+                "had to score the twist's change above the random one's (`directions.contrast_loss`, one-sided, "
+                f"weight {settings.get('contrast_weight', 1.0):g}), so that a run asked for a twist gains less by "
+                "any other change" if settings.get("contrast_noise") else
                 f"; {settings['contrast']} objects were rendered plain, twisted and with a size from the same "
                 "views, and each text change had to score its own object's change above the other one "
                 f"(`directions.contrast_loss`, weight {settings.get('contrast_weight', 1.0):g}), so that a run "
@@ -1435,6 +1457,10 @@ def main():
     p.add_argument("--contrast-warps", action="store_true",
                    help="with --contrast: the third image has a part warped (families.part_warp) instead of a size, "
                         "and the twist's text change must score the twist's change above the warp's (trial R)")
+    p.add_argument("--contrast-noise", action="store_true",
+                   help="with --contrast: the third image is the object moved by a random smooth displacement "
+                        "(families.smooth_displacement), and the twist's text change must score the twist's change "
+                        "above it (trial U)")
     p.add_argument("--contrast-images", type=float, default=0.0, metavar="W",
                    help="with --contrast: each of the two changed captions must also pick its own image among the "
                         "object's three, with weight W (directions.contrast_image_loss)")
