@@ -304,14 +304,14 @@ def test_low_twists_twist_the_objects_twisted_images_less_and_nothing_else():
 
 
 def test_a_warped_contrast_changes_only_the_third_mesh():
-    """``contrast_meshes(warp=True)``: the object plain and twisted as without it (drawn first, from
+    """``contrast_meshes(third="warp")``: the object plain and twisted as without it (drawn first, from
     the same stream), and the third a warp of the plain object, untwisted, instead of a resize."""
     from mideform.evaluate.metrics import aspect_ratio, twist
     from training.train_bundled import ShapeRenderer
 
     sr = ShapeRenderer(16, 1)
     plain, twisted, sized, _ = sr.contrast_meshes("chair", "tall", np.random.default_rng(3))
-    plain_w, twisted_w, warped, _ = sr.contrast_meshes("chair", "tall", np.random.default_rng(3), warp=True)
+    plain_w, twisted_w, warped, _ = sr.contrast_meshes("chair", "tall", np.random.default_rng(3), "warp")
     assert np.array_equal(plain, plain_w) and np.array_equal(twisted, twisted_w)
     assert twist(plain, twisted) > 9.0 and twist(plain, warped) < 1.0
     assert aspect_ratio(sized) > 1.05 * aspect_ratio(plain)  # the size's third is taller
@@ -319,14 +319,14 @@ def test_a_warped_contrast_changes_only_the_third_mesh():
 
 
 def test_a_noised_contrast_moves_only_the_third_mesh_smoothly_and_untwisted():
-    """``contrast_meshes(noise=True)``: the object plain and twisted as without it, and the third the
+    """``contrast_meshes(third="noise")``: the object plain and twisted as without it, and the third the
     plain object moved by a random smooth displacement (neighbouring vertices move alike), untwisted."""
     from mideform.evaluate.metrics import twist
     from training.train_bundled import ShapeRenderer
 
     sr = ShapeRenderer(16, 1)
     plain, twisted, _, _ = sr.contrast_meshes("chair", "tall", np.random.default_rng(3))
-    plain_n, twisted_n, moved, _ = sr.contrast_meshes("chair", "tall", np.random.default_rng(3), noise=True)
+    plain_n, twisted_n, moved, _ = sr.contrast_meshes("chair", "tall", np.random.default_rng(3), "noise")
     assert np.array_equal(plain, plain_n) and np.array_equal(twisted, twisted_n)
     assert twist(plain, moved) < 3.0 < 9.0 < twist(plain, twisted)
     D = moved - plain

@@ -61,6 +61,7 @@ from training.objects import OBJECTS, SPOT, attribute_mesh, attributed_object, o
 OBJECT_FAMILIES = OBJECTS + (SPOT,)  # written here (objects.py) and spot the cow (CC0)
 GENERIC = "object"  # the noun of the generic captions: "a tall object"
 GROWTH = (0.8, 1.5)  # --growth-pairs: the factor a shape grows by (log-uniform; below 1 it shrinks)
+CONTRAST_THIRDS = ("size", "warp", "noise")  # --contrast: what the triplets' third object has
 ALL_FAMILIES = FAMILIES + OBJECT_FAMILIES + (GENERIC,)  # the attribute heads' family vocabulary
 
 MODEL_CONFIG = {
@@ -225,29 +226,31 @@ class ShapeRenderer:
         Va, _ = sphere_to(family, rng, mild=mild, turn=turn, rounded=self.rounded)
         return self._render_both(Vp, Va, self.sphere, rng, n_views)
 
-    def contrast_meshes(self, family, size, rng, warp: bool = False, noise: bool = False):
+    def contrast_meshes(self, family, size, rng, third: str = "size"):
         """(plain V (n,3), twisted V (n,3), sized V (n,3), their renderer): one object of ``family``
         plain, twisted and with ``size`` (each at a mild or, half of the time, a faint strength:
-        ``families.MILD``, ``FAINT``), turned alike. ``warp``: the third with a part warped instead
-        (``families.part_warp``: legs spread or bowed, no attribute); ``noise``: the third moved by a
-        random smooth displacement (``families.smooth_displacement``, up to ``NOISE_AMOUNT`` of its size)."""
+        ``families.MILD``, ``FAINT``), turned alike. ``third`` (``CONTRAST_THIRDS``): "warp", the third
+        with a part warped instead (``families.part_warp``: legs spread or bowed, no attribute); "noise",
+        moved by a random smooth displacement (``families.smooth_displacement``, up to ``NOISE_AMOUNT`` of
+        its size)."""
+        if third not in CONTRAST_THIRDS:
+            raise ValueError(f"unknown contrast third {third!r}; choose from {', '.join(CONTRAST_THIRDS)}")
         turn = float(rng.uniform(0, 2 * np.pi))
         V0, F = object_mesh(family, rng, self.band)
         Vp = attribute_mesh(V0, F, None, None, rng, turn=turn)
         Vt = attribute_mesh(V0, F, None, "twisted", rng, turn=turn, weak=True, faint=bool(rng.random() < 0.5))
-        if warp:
+        if third == "warp":
             Vs = normalize(part_warp(Vp, rng))[0]
-        elif noise:
+        elif third == "noise":
             Vs = normalize(Vp + rng.uniform(*NOISE_AMOUNT) * smooth_displacement(Vp, rng))[0]
         else:
             Vs = attribute_mesh(V0, F, size, None, rng, turn=turn, weak=True, faint=bool(rng.random() < 0.5))
         return Vp, Vt, Vs, self._object_renderer(family, Vp, F)
 
-    def render_contrast(self, family, size, rng, n_views: int, warp: bool = False,
-                        noise: bool = False) -> tuple[list[np.ndarray], ...]:
+    def render_contrast(self, family, size, rng, n_views: int, third: str = "size") -> tuple[list[np.ndarray], ...]:
         """``contrast_meshes`` seen from the same cameras, backgrounds and noise, as a run compares its
         mesh's render with its source's. Returns (plain views, twisted views, sized, warped or noised views)."""
-        *shapes, r = self.contrast_meshes(family, size, rng, warp, noise)
+        *shapes, r = self.contrast_meshes(family, size, rng, third)
         return self._render_all(shapes, r, rng, n_views)
 
     def render_warp(self, family, rng, n_views: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -337,11 +340,11 @@ def contrast_choices(combos) -> list[tuple[int, int]]:
     return [(int(t), int(k)) for k, t in zip(sized, twist) if combos[k][0] in OBJECT_FAMILIES]
 
 
-def make_contrasts(combo_list, n, n_views, res, spp, seed, camera="framed", warp=False, noise=False):
+def make_contrasts(combo_list, n, n_views, res, spp, seed, camera="framed", third="size"):
     """(plain, twisted, sized images (N,res,res,3) uint8 each, labels (N,2): the twisted and the sized
     combo's index in ``combo_list``) for ``n`` objects drawn from ``contrast_choices``
-    (``ShapeRenderer.render_contrast``; ``warp``, ``noise``: the third image warped or moved by a smooth
-    random displacement instead of sized, and its label, the sized combo's, unused)."""
+    (``ShapeRenderer.render_contrast``; ``third`` "warp" or "noise": the third image warped or moved by
+    a smooth random displacement instead of sized, and its label, the sized combo's, unused)."""
     choices = contrast_choices(combo_list)
     if not choices:
         raise SystemExit("--contrast needs an object family whose 'a twisted X', a size's 'a tall X' and 'an X' "
@@ -351,8 +354,7 @@ def make_contrasts(combo_list, n, n_views, res, spp, seed, camera="framed", warp
     plain, twisted, sized, labels = [], [], [], []
     for c in tqdm(rng.integers(len(choices), size=n), desc="render contrasts", unit="object"):
         kt, ks = choices[c]
-        p, t, s = sr.render_contrast(combo_list[kt][0], combo_list[ks][1], rng, n_views, warp=warp,
-                                   noise=noise)
+        p, t, s = sr.render_contrast(combo_list[kt][0], combo_list[ks][1], rng, n_views, third)
         plain, twisted, sized = plain + p, twisted + t, sized + s
         labels += [(kt, ks)] * len(p)
     return np.stack(plain), np.stack(twisted), np.stack(sized), np.array(labels, dtype=np.int64)
@@ -561,6 +563,12 @@ def _load_or_render_growth(args, train_c) -> tuple[dict, bool]:
     return _cached_renders(_cache_twin(args, "growth"), key, render)
 
 
+def _contrast_third(args) -> str:
+    """The contrast triplets' third object (``CONTRAST_THIRDS``) that ``--contrast-warps`` or
+    ``--contrast-noise`` chose; "size" without either."""
+    return "warp" if args.contrast_warps else "noise" if args.contrast_noise else "size"
+
+
 def _load_or_render_contrasts(args, train_c) -> tuple[dict, bool]:
     """The contrast triplets (``--contrast``), and whether they came from ``--cache``'s ``_contrast`` twin."""
     key = {k: getattr(args, k) for k in ("contrast", "views", "res", "spp", "held_out", "seed", "camera",
@@ -572,8 +580,7 @@ def _load_or_render_contrasts(args, train_c) -> tuple[dict, bool]:
 
     def render():
         plain, twisted, sized, labels = make_contrasts(train_c, args.contrast, args.views, args.res, args.spp,
-                                                       args.seed + 1300, args.camera, warp=args.contrast_warps,
-                                                       noise=args.contrast_noise)
+                                                       args.seed + 1300, args.camera, _contrast_third(args))
         return dict(plain=plain, twisted=twisted, sized=sized, labels=labels)
 
     return _cached_renders(_cache_twin(args, "contrast"), key, render)
@@ -916,7 +923,7 @@ def train(args):
                 C = len(ci)
                 pl, tw, sz = (img_raw[c0 + j * C:c0 + (j + 1) * C] for j in range(3))
                 rows = dir_pos[torch.as_tensor(contrast["labels"][ci])]  # (C, 2): twisted, sized
-                one_sided = args.contrast_warps or args.contrast_noise  # a warp or noise has no caption
+                one_sided = _contrast_third(args) != "size"  # a warp or noise has no caption
                 loss_con = contrast_loss(tw - pl, sz - pl, dirs[rows[:, 0]],
                                          None if one_sided else dirs[rows[:, 1]], dir_scale.exp())
                 loss = loss + args.contrast_weight * loss_con
