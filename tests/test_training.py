@@ -137,6 +137,27 @@ def test_training_with_noised_contrasts_reports_them(tmp_path):
     assert "twisted and moved by a random smooth displacement" in md and "part warped" not in md
 
 
+def test_training_with_run_contrasts_reports_them(tmp_path):
+    from mideform.guidance.encoders import load_encoder
+    from training.run_negatives import mine
+
+    np.savez_compressed(tmp_path / "neg.npz", **mine(load_encoder("tiny"), 1, iters=2, snap_every=2, views=2,
+                                                      families=("chair",), max_twist=1e9, log=lambda line: None))
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "6", "--objects", "9",
+                           "--held-out", "4", "--held-out-objects", "3", "--held-out-instances", "1", "--pairs", "4",
+                           "--pair-batch", "2", "--contrast", "2", "--contrast-runs", str(tmp_path / "neg.npz"),
+                           "--eval-every", "0", "--batch", "6", "--res", "32", "--views", "1",
+                           "--reference-meshes", str(tmp_path / "none"), "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=1800)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    meta = json.loads((tmp_path / "bundled.json").read_text())
+    assert all("contrast_loss" in c for c in meta["curve"])
+    md = (tmp_path / "bundled.md").read_text()
+    assert f"--contrast 2 --contrast-weight 1.0 --contrast-runs {tmp_path / 'neg.npz'}" in md
+    assert "twisted (34–92°) and as a short run of the model asked for their twist had left them" in md
+    assert "random smooth" not in md
+
+
 def test_training_with_pairs_learns_directions_and_reports_them(tmp_path):
     from training.directions import plain_index
     from training.train_bundled import split_combos
@@ -210,6 +231,14 @@ def test_a_hand_option_without_the_hand_loss_is_refused_in_one_line(tmp_path, fl
      "--contrast-noise and --contrast-warps each choose the contrast's third image: give one"),
     (["--pairs", "2", "--contrast", "2", "--contrast-noise", "--contrast-images", "1"],
      "--contrast-images needs a caption for each image: a randomly moved object has none (leave out --contrast-noise)"),
+    (["--pairs", "2", "--contrast-runs", "neg.npz"],
+     "--contrast-runs needs --contrast N > 0 (it changes the contrast triplets' third image)"),
+    (["--pairs", "2", "--contrast", "2", "--contrast-runs", "neg.npz", "--contrast-noise"],
+     "--contrast-runs, --contrast-noise and --contrast-warps each choose the contrast's third image: give one"),
+    (["--pairs", "2", "--contrast", "2", "--contrast-runs", "neg.npz", "--contrast-images", "1"],
+     "--contrast-images needs a caption for each image: a run's snapshot has none (leave out --contrast-runs)"),
+    (["--pairs", "2", "--contrast", "2", "--contrast-runs", "no/such.npz"],
+     "--contrast-runs: no file no/such.npz (make one with training/run_negatives.py)"),
 ])
 def test_a_trial_loss_without_the_data_it_scores_is_refused_in_one_line(tmp_path, flags, message):
     proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "2", *flags,
@@ -335,6 +364,26 @@ def test_a_noised_contrast_moves_only_the_third_mesh_smoothly_and_untwisted():
     i, j = np.nonzero((gap > 0) & (gap < 0.1))  # pairs of distinct near points (800-odd)
     assert len(i) > 100
     assert np.abs(D[i] - D[j]).max() < 0.25 * np.abs(D).max()  # smooth: they move alike (per-vertex noise: ~1.4)
+
+
+def test_a_run_contrast_is_the_runs_source_a_twist_of_it_and_one_of_its_snapshots():
+    """``run_contrast_meshes``: the mined object plain and turned as its run's source was, twisted at a
+    mild strength (more than any kept snapshot's 15°), and the third one of the run's snapshots."""
+    from mideform.evaluate.metrics import twist
+    from training.objects import attribute_mesh, object_mesh
+    from training.train_bundled import ShapeRenderer
+
+    V0, F = object_mesh("chair", np.random.default_rng(2))
+    source = attribute_mesh(V0, F, None, None, turn=1.0)
+    runs = np.stack([source * [1.2, 1.0, 1.0], source * [1.0, 0.8, 1.0]])
+    neg = dict(family="chair", V0=V0, F=F, turn=1.0, runs=runs)
+    sr = ShapeRenderer(16, 1)
+    thirds = []
+    for seed in range(6):
+        plain, twisted, third, _ = sr.run_contrast_meshes(neg, np.random.default_rng(seed))
+        assert np.array_equal(plain, source) and 34.0 < twist(plain, twisted) < 93.0
+        thirds.append(next(k for k in range(2) if np.array_equal(third, runs[k])))
+    assert set(thirds) == {0, 1}  # either snapshot, drawn at random
 
 
 def test_warp_rows_hold_each_objects_warp_off_its_deformations():

@@ -29,6 +29,7 @@ data, settings, training curve, held-out scores), ``bundled.md`` and ``training_
 from __future__ import annotations
 
 import argparse
+import hashlib
 import itertools
 import json
 import sys
@@ -57,11 +58,12 @@ from training.directions import (direction_logits, direction_loss, direction_ret
                                  hold_off_loss, opposite_loss, contrast_loss, contrast_image_loss,
                                  pair_batch, plain_combos, plain_index, text_directions)
 from training.objects import OBJECTS, SPOT, attribute_mesh, attributed_object, object_mesh
+from training.run_negatives import read_negatives
 
 OBJECT_FAMILIES = OBJECTS + (SPOT,)  # written here (objects.py) and spot the cow (CC0)
 GENERIC = "object"  # the noun of the generic captions: "a tall object"
 GROWTH = (0.8, 1.5)  # --growth-pairs: the factor a shape grows by (log-uniform; below 1 it shrinks)
-CONTRAST_THIRDS = ("size", "warp", "noise")  # --contrast: what the triplets' third object has
+CONTRAST_THIRDS = ("size", "warp", "noise", "run")  # --contrast: what the triplets' third object has
 ALL_FAMILIES = FAMILIES + OBJECT_FAMILIES + (GENERIC,)  # the attribute heads' family vocabulary
 
 MODEL_CONFIG = {
@@ -247,6 +249,24 @@ class ShapeRenderer:
             Vs = attribute_mesh(V0, F, size, None, rng, turn=turn, weak=True, faint=bool(rng.random() < 0.5))
         return Vp, Vt, Vs, self._object_renderer(family, Vp, F)
 
+    def run_contrast_meshes(self, negative: dict, rng):
+        """(plain V (n,3), twisted V (n,3), run V (n,3), their renderer): a mined object
+        (``run_negatives.read_negatives``) plain and turned as its run's source was, twisted at a mild
+        strength (``families.MILD``, 34–92°: a kept snapshot may twist up to ``run_negatives.MAX_TWIST``,
+        and a faint twist, from 9°, would not be more of a twist than that), and one of its run's
+        snapshots, drawn at random."""
+        V0, F, turn = negative["V0"], negative["F"], negative["turn"]
+        Vp = attribute_mesh(V0, F, None, None, rng, turn=turn)
+        Vt = attribute_mesh(V0, F, None, "twisted", rng, turn=turn, weak=True)
+        Vr = negative["runs"][rng.integers(len(negative["runs"]))]
+        return Vp, Vt, Vr, self._object_renderer(negative["family"], Vp, F)
+
+    def render_run_contrast(self, negative: dict, rng, n_views: int) -> tuple[list[np.ndarray], ...]:
+        """``run_contrast_meshes`` seen as ``render_contrast`` sees its three. Returns (plain views,
+        twisted views, the run's views)."""
+        *shapes, r = self.run_contrast_meshes(negative, rng)
+        return self._render_all(shapes, r, rng, n_views)
+
     def render_contrast(self, family, size, rng, n_views: int, third: str = "size") -> tuple[list[np.ndarray], ...]:
         """``contrast_meshes`` seen from the same cameras, backgrounds and noise, as a run compares its
         mesh's render with its source's. Returns (plain views, twisted views, sized, warped or noised views)."""
@@ -340,21 +360,37 @@ def contrast_choices(combos) -> list[tuple[int, int]]:
     return [(int(t), int(k)) for k, t in zip(sized, twist) if combos[k][0] in OBJECT_FAMILIES]
 
 
-def make_contrasts(combo_list, n, n_views, res, spp, seed, camera="framed", third="size"):
+def make_contrasts(combo_list, n, n_views, res, spp, seed, camera="framed", third="size", negatives=None):
     """(plain, twisted, sized images (N,res,res,3) uint8 each, labels (N,2): the twisted and the sized
     combo's index in ``combo_list``) for ``n`` objects drawn from ``contrast_choices``
     (``ShapeRenderer.render_contrast``; ``third`` "warp" or "noise": the third image warped or moved by
-    a smooth random displacement instead of sized, and its label, the sized combo's, unused)."""
+    a smooth random displacement instead of sized, and its label, the sized combo's, unused; "run":
+    the objects drawn from ``negatives`` (``run_negatives.read_negatives``) whose family is among the
+    choices, the third image one of their runs' snapshots, ``ShapeRenderer.run_contrast_meshes``)."""
     choices = contrast_choices(combo_list)
     if not choices:
         raise SystemExit("--contrast needs an object family whose 'a twisted X', a size's 'a tall X' and 'an X' "
                          "are all trained on: none is")
+    if (third == "run") != (negatives is not None):
+        raise ValueError("the contrast third 'run' needs negatives, and only it does")
     rng = np.random.default_rng(seed)
     sr = ShapeRenderer(res, spp, camera)
+    if third == "run":
+        first = {}  # family: its first (twisted, sized) choice
+        for kt, ks in choices:
+            first.setdefault(combo_list[kt][0], (kt, ks))
+        negatives = [o for o in negatives if o["family"] in first]
+        if not negatives:
+            raise SystemExit("--contrast-runs: none of the mined objects' families has 'a twisted X' trained on")
     plain, twisted, sized, labels = [], [], [], []
-    for c in tqdm(rng.integers(len(choices), size=n), desc="render contrasts", unit="object"):
-        kt, ks = choices[c]
-        p, t, s = sr.render_contrast(combo_list[kt][0], combo_list[ks][1], rng, n_views, third)
+    for c in tqdm(rng.integers(len(negatives) if third == "run" else len(choices), size=n), desc="render contrasts",
+                  unit="object"):
+        if third == "run":
+            kt, ks = first[negatives[c]["family"]]
+            p, t, s = sr.render_run_contrast(negatives[c], rng, n_views)
+        else:
+            kt, ks = choices[c]
+            p, t, s = sr.render_contrast(combo_list[kt][0], combo_list[ks][1], rng, n_views, third)
         plain, twisted, sized = plain + p, twisted + t, sized + s
         labels += [(kt, ks)] * len(p)
     return np.stack(plain), np.stack(twisted), np.stack(sized), np.array(labels, dtype=np.int64)
@@ -564,9 +600,10 @@ def _load_or_render_growth(args, train_c) -> tuple[dict, bool]:
 
 
 def _contrast_third(args) -> str:
-    """The contrast triplets' third object (``CONTRAST_THIRDS``) that ``--contrast-warps`` or
-    ``--contrast-noise`` chose; "size" without either."""
-    return "warp" if args.contrast_warps else "noise" if args.contrast_noise else "size"
+    """The contrast triplets' third object (``CONTRAST_THIRDS``) that ``--contrast-warps``,
+    ``--contrast-noise`` or ``--contrast-runs`` chose; "size" without any."""
+    return ("warp" if args.contrast_warps else "noise" if args.contrast_noise
+            else "run" if args.contrast_runs else "size")
 
 
 def _load_or_render_contrasts(args, train_c) -> tuple[dict, bool]:
@@ -577,10 +614,15 @@ def _load_or_render_contrasts(args, train_c) -> tuple[dict, bool]:
         key["contrast_warps"] = True
     if args.contrast_noise:
         key["contrast_noise"] = True
+    negatives = None
+    if args.contrast_runs:  # the file's content, not its name: a re-mined file renders anew
+        key["contrast_runs"] = hashlib.sha256(Path(args.contrast_runs).read_bytes()).hexdigest()
+        negatives = read_negatives(args.contrast_runs)
 
     def render():
         plain, twisted, sized, labels = make_contrasts(train_c, args.contrast, args.views, args.res, args.spp,
-                                                       args.seed + 1300, args.camera, _contrast_third(args))
+                                                       args.seed + 1300, args.camera, _contrast_third(args),
+                                                       negatives)
         return dict(plain=plain, twisted=twisted, sized=sized, labels=labels)
 
     return _cached_renders(_cache_twin(args, "contrast"), key, render)
@@ -731,6 +773,16 @@ def train(args):
         raise SystemExit("--contrast-warps needs --contrast N > 0 (it changes the contrast triplets' third image)")
     if args.contrast_noise and not args.contrast:
         raise SystemExit("--contrast-noise needs --contrast N > 0 (it changes the contrast triplets' third image)")
+    if args.contrast_runs and not args.contrast:
+        raise SystemExit("--contrast-runs needs --contrast N > 0 (it changes the contrast triplets' third image)")
+    if args.contrast_runs and (args.contrast_noise or args.contrast_warps):
+        raise SystemExit("--contrast-runs, --contrast-noise and --contrast-warps each choose the contrast's third "
+                         "image: give one")
+    if args.contrast_runs and args.contrast_images:
+        raise SystemExit("--contrast-images needs a caption for each image: a run's snapshot has none "
+                         "(leave out --contrast-runs)")
+    if args.contrast_runs and not Path(args.contrast_runs).is_file():
+        raise SystemExit(f"--contrast-runs: no file {args.contrast_runs} (make one with training/run_negatives.py)")
     if args.contrast_noise and args.contrast_warps:
         raise SystemExit("--contrast-noise and --contrast-warps each choose the contrast's third image: give one")
     if args.contrast_noise and args.contrast_images:
@@ -1074,7 +1126,8 @@ def _command(settings: dict) -> str:
                           "family_changes", "faint_pairs", "hand_weight", "growth_pairs", "stretch_off", "opposite_sizes",
                           "distinct_deforms", "warp_pairs", "low_twists", "contrast", "contrast_images")
                     and not v) \
-                or (k in ("contrast_weight", "contrast_images", "contrast_warps") and not settings.get("contrast")) \
+                or (k in ("contrast_weight", "contrast_images", "contrast_warps", "contrast_runs")
+                    and not settings.get("contrast")) \
                 or (k == "growth_weight" and not settings.get("growth_pairs")) \
                 or (k == "opposite_margin" and not settings.get("opposite_sizes")) \
                 or (k == "distinct_margin" and not settings.get("distinct_deforms")) \
@@ -1279,6 +1332,13 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
                 "had to score the twist's change above the random one's (`directions.contrast_loss`, one-sided, "
                 f"weight {settings.get('contrast_weight', 1.0):g}), so that a run asked for a twist gains less by "
                 "any other change" if settings.get("contrast_noise") else
+                f"; {settings['contrast']} objects were rendered plain, twisted (34–92°) and as a short run of "
+                "the model asked for their twist had left them (its snapshots twisted less than `--max-twist`, "
+                f"on procedural training objects: `training/run_negatives.py`, "
+                f"`{Path(settings['contrast_runs']).name}`) from the same views, and the twist's text change "
+                "had to score the twist's change above the run's "
+                f"(`directions.contrast_loss`, one-sided, weight {settings.get('contrast_weight', 1.0):g}), so that "
+                "what the model's own runs make instead of a twist scores less" if settings.get("contrast_runs") else
                 f"; {settings['contrast']} objects were rendered plain, twisted and with a size from the same "
                 "views, and each text change had to score its own object's change above the other one "
                 f"(`directions.contrast_loss`, weight {settings.get('contrast_weight', 1.0):g}), so that a run "
@@ -1468,6 +1528,10 @@ def main():
                    help="with --contrast: the third image is the object moved by a random smooth displacement "
                         "(families.smooth_displacement), and the twist's text change must score the twist's change "
                         "above it (trial U)")
+    p.add_argument("--contrast-runs", default=None, metavar="FILE",
+                   help="with --contrast: the third image is a snapshot of the model's own run asked for a twist "
+                        "(training/run_negatives.py's FILE, procedural training objects), and the twist's text change "
+                        "must score the twist's change above the run's (trial V)")
     p.add_argument("--contrast-images", type=float, default=0.0, metavar="W",
                    help="with --contrast: each of the two changed captions must also pick its own image among the "
                         "object's three, with weight W (directions.contrast_image_loss)")
