@@ -615,9 +615,9 @@ def _load_or_render_contrasts(args, train_c) -> tuple[dict, bool]:
     if args.contrast_noise:
         key["contrast_noise"] = True
     negatives = None
-    if args.contrast_runs:  # the file's content, not its name: a re-mined file renders anew
-        key["contrast_runs"] = hashlib.sha256(Path(args.contrast_runs).read_bytes()).hexdigest()
-        negatives = read_negatives(args.contrast_runs)
+    if args.contrast_runs:  # the files' content, not their names: a re-mined file renders anew
+        key["contrast_runs"] = [hashlib.sha256(Path(f).read_bytes()).hexdigest() for f in args.contrast_runs]
+        negatives = [o for f in args.contrast_runs for o in read_negatives(f)]
 
     def render():
         plain, twisted, sized, labels = make_contrasts(train_c, args.contrast, args.views, args.res, args.spp,
@@ -781,8 +781,9 @@ def train(args):
     if args.contrast_runs and args.contrast_images:
         raise SystemExit("--contrast-images needs a caption for each image: a run's snapshot has none "
                          "(leave out --contrast-runs)")
-    if args.contrast_runs and not Path(args.contrast_runs).is_file():
-        raise SystemExit(f"--contrast-runs: no file {args.contrast_runs} (make one with training/run_negatives.py)")
+    for f in args.contrast_runs or ():
+        if not Path(f).is_file():
+            raise SystemExit(f"--contrast-runs: no file {f} (make one with training/run_negatives.py)")
     if args.contrast_noise and args.contrast_warps:
         raise SystemExit("--contrast-noise and --contrast-warps each choose the contrast's third image: give one")
     if args.contrast_noise and args.contrast_images:
@@ -1335,8 +1336,8 @@ def report(out: Path, eval_sets: dict | None = None, reference_meshes: str | Non
                 f"; {settings['contrast']} objects were rendered plain, twisted (34–92°) and as a short run of "
                 "the model asked for their twist had left them (its snapshots twisted less than `--max-twist`, "
                 f"on procedural training objects: `training/run_negatives.py`, "
-                f"`{Path(settings['contrast_runs']).name}`) from the same views, and the twist's text change "
-                "had to score the twist's change above the run's "
+                f"{', '.join(f'`{Path(f).name}`' for f in settings['contrast_runs'])}) from the same views, and "
+                "the twist's text change had to score the twist's change above the run's "
                 f"(`directions.contrast_loss`, one-sided, weight {settings.get('contrast_weight', 1.0):g}), so that "
                 "what the model's own runs make instead of a twist scores less" if settings.get("contrast_runs") else
                 f"; {settings['contrast']} objects were rendered plain, twisted and with a size from the same "
@@ -1528,10 +1529,11 @@ def main():
                    help="with --contrast: the third image is the object moved by a random smooth displacement "
                         "(families.smooth_displacement), and the twist's text change must score the twist's change "
                         "above it (trial U)")
-    p.add_argument("--contrast-runs", default=None, metavar="FILE",
-                   help="with --contrast: the third image is a snapshot of the model's own run asked for a twist "
-                        "(training/run_negatives.py's FILE, procedural training objects), and the twist's text change "
-                        "must score the twist's change above the run's (trial V)")
+    p.add_argument("--contrast-runs", nargs="+", default=None, metavar="FILE",
+                   help="with --contrast: the third image is a snapshot of a model's own run asked for a twist "
+                        "(training/run_negatives.py's FILEs, procedural training objects: one per round of "
+                        "mining), and the twist's text change must score the twist's change above the run's "
+                        "(trials V, W)")
     p.add_argument("--contrast-images", type=float, default=0.0, metavar="W",
                    help="with --contrast: each of the two changed captions must also pick its own image among the "
                         "object's three, with weight W (directions.contrast_image_loss)")
