@@ -62,13 +62,12 @@ def main():
     p.add_argument("--views", type=int, default=24)
     p.add_argument("--res", type=int, default=128)
     a = p.parse_args()
-    if a.weights:
-        import mideform.guidance.encoders.specs as specs
-
-        specs.BUNDLED_WEIGHTS = a.weights  # bundled_encoder() reads the config beside the weights
     from mideform.guidance.encoders import load_encoder
+    from mideform.guidance.encoders.specs import bundled_encoder
 
-    enc = load_encoder(a.encoder)
+    if a.weights and a.encoder != "bundled":
+        raise SystemExit(f"--weights are bundled-architecture weights: they go with --encoder bundled, not {a.encoder}")
+    enc = bundled_encoder(weights=a.weights) if a.weights else load_encoder(a.encoder)
     text = F.normalize(enc.encode_text(PROMPTS), dim=-1)
     table = shapes()
     F0 = icosphere(3)[1]

@@ -191,13 +191,10 @@ def main():
             runs.append((name, frame.apply(V_file[m.vertex_map])))
     else:
         P, F0 = icosphere(3)
-    import mideform.guidance.encoders.specs as specs
-    from mideform.guidance.encoders import load_encoder
+    from mideform.guidance.encoders.specs import bundled_encoder
 
-    shipped = specs.BUNDLED_WEIGHTS
     for w in a.weights:
-        specs.BUNDLED_WEIGHTS = w or shipped  # bundled_encoder() reads the config beside the weights
-        enc = load_encoder("bundled")
+        enc = bundled_encoder(weights=w or None)
         tables = [probe(enc, a.views, a.res, P, F0, a.noun, s, a.stretches, a.twists, a.grows, a.splays, runs,
                         a.attributes, noise=a.noise, noise_draws=a.noise_draws) for s in a.seeds]
         rows = [{k: v if k == "deformation" else float(np.mean([t[i][k] for t in tables])) for k, v in row.items()}

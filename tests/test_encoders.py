@@ -400,3 +400,24 @@ def test_the_bundled_model_names_the_words_it_never_saw(capsys, tmp_path):
     deform(icosphere(1), "a tall sphere", "a sphere", tmp_path / "p", preset="tiny", encoder="bundled", iters=1,
            progress=False, images=False)
     assert "never saw" not in capsys.readouterr().err
+
+
+def test_the_bundled_encoder_loads_other_weights_of_its_architecture_with_their_config(tmp_path):
+    """bundled_encoder(weights=W) loads W with the model config in the .json beside it (a training
+    run's output), and refuses in one line weights without that .json."""
+    import shutil
+
+    from mideform.guidance.encoders.specs import BUNDLED_WEIGHTS, bundled_encoder
+
+    shipped = bundled_encoder("cpu")
+    sd = {k: v.clone() for k, v in shipped.model.state_dict().items()}
+    sd["text_projection"] = sd["text_projection"] * 2.0  # scales every text embedding, its direction unchanged
+    save_file(sd, str(tmp_path / "other.safetensors"))
+    shutil.copy(BUNDLED_WEIGHTS.replace(".safetensors", ".json"), tmp_path / "other.json")
+    other = bundled_encoder("cpu", str(tmp_path / "other.safetensors"))
+    assert other.model.visual.positional_embedding.shape == shipped.model.visual.positional_embedding.shape
+    assert torch.equal(other.model.text_projection, 2.0 * shipped.model.text_projection)
+    assert not torch.equal(other.model.text_projection, shipped.model.text_projection)
+    (tmp_path / "other.json").unlink()
+    with pytest.raises(EncoderError, match="^no bundled weights at .*other.safetensors with other.json beside them$"):
+        bundled_encoder("cpu", str(tmp_path / "other.safetensors"))

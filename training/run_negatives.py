@@ -39,19 +39,6 @@ from training.objects import OBJECTS, SPOT, attribute_mesh, object_mesh  # noqa:
 MAX_TWIST = 15.0  # degrees: a kept snapshot twists less than this, the goal of a run (no negative of itself)
 
 
-def bundled_weights_encoder(weights: str | None = None):
-    """The bundled architecture with ``weights`` (a .safetensors with its .json beside it; None: the
-    shipped ones), frozen, on the CPU."""
-    from mideform.guidance.encoders.clip import ClipEncoder
-    from mideform.guidance.encoders.specs import BUNDLED, BUNDLED_WEIGHTS
-
-    path = Path(weights or BUNDLED_WEIGHTS)
-    meta = path.with_suffix(".json")
-    if not (path.is_file() and meta.is_file()):
-        raise SystemExit(f"no bundled weights at {path} with {meta.name} beside them")
-    return ClipEncoder(BUNDLED, str(path), "cpu", config=json.loads(meta.read_text())["model_config"])
-
-
 def source_object(family: str, rng: np.random.Generator, band: str = "train"):
     """(V0 (n,3), F (m,3), turn, plain V (n,3)): one object of ``family`` and its plain, turned mesh,
     drawn as ``ShapeRenderer.contrast_meshes`` draws its first."""
@@ -136,7 +123,13 @@ def main(argv=None) -> int:
     if unknown:
         raise SystemExit(f"unknown object families {', '.join(unknown)}; choose from {', '.join(OBJECTS + (SPOT,))}")
     t0 = time.time()
-    enc = bundled_weights_encoder(a.weights)
+    from mideform.guidance.encoders import EncoderError
+    from mideform.guidance.encoders.specs import bundled_encoder
+
+    try:
+        enc = bundled_encoder("cpu", a.weights)
+    except EncoderError as exc:
+        raise SystemExit(str(exc)) from None
     data = mine(enc, a.objects, a.seed, a.iters, a.snap_every, a.views, a.attribute, tuple(a.families), a.max_twist)
     if not data:
         raise SystemExit(f"no run kept a snapshot twisted less than {a.max_twist:g}°: nothing to write")

@@ -95,19 +95,26 @@ def tiny_encoder(
     return ClipEncoder(TINY, checkpoint, device, config=config, seed=seed)
 
 
-def bundled_encoder(device: torch.device | str | None = None) -> ClipEncoder:
-    """mideform's bundled text–image ViT (weights and model config in ``mideform/weights``)."""
+def bundled_encoder(device: torch.device | str | None = None, weights: str | None = None) -> ClipEncoder:
+    """mideform's bundled text–image ViT (weights and model config in ``mideform/weights``).
+
+    weights : optional other .safetensors of the bundled architecture (a training run's), its .json
+        (the model config) beside it; None: the shipped ones.
+    """
     import json
 
-    meta_path = BUNDLED_WEIGHTS.replace(".safetensors", ".json")
-    if not (os.path.isfile(BUNDLED_WEIGHTS) and os.path.isfile(meta_path)):
-        raise EncoderError(
-            f"the bundled encoder's files are missing ({BUNDLED_WEIGHTS}); reinstall mideform or train them "
-            "with python training/train_bundled.py"
-        )
+    path = weights or BUNDLED_WEIGHTS
+    meta_path = os.path.splitext(path)[0] + ".json"
+    if not (os.path.isfile(path) and os.path.isfile(meta_path)):
+        if weights is None:
+            raise EncoderError(
+                f"the bundled encoder's files are missing ({BUNDLED_WEIGHTS}); reinstall mideform or train them "
+                "with python training/train_bundled.py"
+            )
+        raise EncoderError(f"no bundled weights at {path} with {os.path.basename(meta_path)} beside them")
     with open(meta_path) as f:
         config = json.load(f)["model_config"]
-    return ClipEncoder(BUNDLED, BUNDLED_WEIGHTS, device, config=config)
+    return ClipEncoder(BUNDLED, path, device, config=config)
 
 
 def _words(text: str) -> list[str]:
