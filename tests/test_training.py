@@ -122,17 +122,23 @@ def test_training_with_warps_distinct_deformations_low_twists_and_warped_contras
     assert "--contrast 2 --contrast-weight 1.0 --contrast-warps" in md and "twisted and with a part warped" in md
 
 
-def test_training_with_noised_contrasts_reports_them(tmp_path):
+def _train_with_contrasts(tmp_path, *third) -> str:
+    """bundled.md of a one-step training run with two contrast triplets whose third image ``third``
+    (train_bundled.py's flags) chooses; asserts the run succeeded and reported a contrast loss at every step."""
     proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "6", "--objects", "9",
                            "--held-out", "4", "--held-out-objects", "3", "--held-out-instances", "1", "--pairs", "4",
-                           "--pair-batch", "2", "--contrast", "2", "--contrast-noise", "--eval-every", "0",
+                           "--pair-batch", "2", "--contrast", "2", *third, "--eval-every", "0",
                            "--batch", "6", "--res", "32", "--views", "1",
                            "--reference-meshes", str(tmp_path / "none"), "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=1800)
     assert proc.returncode == 0, proc.stderr[-2000:]
     meta = json.loads((tmp_path / "bundled.json").read_text())
     assert all("contrast_loss" in c for c in meta["curve"])
-    md = (tmp_path / "bundled.md").read_text()
+    return (tmp_path / "bundled.md").read_text()
+
+
+def test_training_with_noised_contrasts_reports_them(tmp_path):
+    md = _train_with_contrasts(tmp_path, "--contrast-noise")
     assert "--contrast 2 --contrast-weight 1.0 --contrast-noise" in md
     assert "twisted and moved by a random smooth displacement" in md and "part warped" not in md
 
@@ -143,16 +149,7 @@ def test_training_with_run_contrasts_reports_them(tmp_path):
 
     np.savez_compressed(tmp_path / "neg.npz", **mine(load_encoder("tiny"), 1, iters=2, snap_every=2, views=2,
                                                       families=("chair",), max_twist=1e9, log=lambda line: None))
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--steps", "1", "--shapes", "6", "--objects", "9",
-                           "--held-out", "4", "--held-out-objects", "3", "--held-out-instances", "1", "--pairs", "4",
-                           "--pair-batch", "2", "--contrast", "2", "--contrast-runs", str(tmp_path / "neg.npz"),
-                           "--eval-every", "0", "--batch", "6", "--res", "32", "--views", "1",
-                           "--reference-meshes", str(tmp_path / "none"), "--out", str(tmp_path)],
-                          capture_output=True, text=True, timeout=1800)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    meta = json.loads((tmp_path / "bundled.json").read_text())
-    assert all("contrast_loss" in c for c in meta["curve"])
-    md = (tmp_path / "bundled.md").read_text()
+    md = _train_with_contrasts(tmp_path, "--contrast-runs", str(tmp_path / "neg.npz"))
     assert f"--contrast 2 --contrast-weight 1.0 --contrast-runs {tmp_path / 'neg.npz'}" in md
     assert "twisted (34–92°) and as a short run of the model asked for their twist had left them" in md
     assert "random smooth" not in md
