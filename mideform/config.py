@@ -73,7 +73,8 @@ class DeformConfig:
     symmetry: str | None = option(None, "keep the deformation mirror-symmetric about the bounding-box centre plane "
                                         "normal to this axis of the input", choices=("x", "y", "z"))
     encoder: str = option("auto", "encoder spec: auto (CLIP ViT-B/32 if on this machine, else bundled), ViT-B-32, "
-                                  "ViT-B-16:laion2b_s34b_b79k, ViT-B-32:/path.safetensors, bundled, tiny")
+                                  "ViT-B-16:laion2b_s34b_b79k, ViT-B-32:/path.safetensors, bundled, "
+                                  "bundled:/path.safetensors, tiny")
     up: str = option("+y", "the input's up axis; the result is written back in the input's own frame",
                      choices=("+y", "-y", "+z", "-z", "+x", "-x"))
     iters: int = option(400, "iterations", low=1)

@@ -194,7 +194,8 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         encoder = load_encoder(cfg.encoder)
     for p in (*cfg.prompt, *filter(None, [cfg.base_prompt])):
         encoder.check_prompt(p)
-    vocabulary_note = unknown_words([*cfg.prompt, cfg.base_prompt]) if getattr(encoder, "name", None) == BUNDLED else None
+    vocabulary_note = (unknown_words([*cfg.prompt, cfg.base_prompt], encoder.pretrained)
+                       if getattr(encoder, "name", None) == BUNDLED else None)
     if cfg.vc:
         encoder.check_stride(cfg.vc_stride)  # before any output, not at the first view-consistency step
     if vocabulary_note:  # the run goes on: the words still tokenize

@@ -421,3 +421,27 @@ def test_the_bundled_encoder_loads_other_weights_of_its_architecture_with_their_
     (tmp_path / "other.json").unlink()
     with pytest.raises(EncoderError, match="^no bundled weights at .*other.safetensors with other.json beside them$"):
         bundled_encoder("cpu", str(tmp_path / "other.safetensors"))
+
+
+def test_the_bundled_spec_with_a_path_loads_those_weights_and_reads_their_vocabulary(tmp_path):
+    """--encoder bundled:/path loads a training run's weights, and the words it warns about are those
+    missing from that run's captions, not the shipped model's."""
+    import json
+    import shutil
+
+    from mideform.guidance.encoders.specs import BUNDLED_WEIGHTS, bundled_encoder, unknown_words
+
+    shutil.copy(BUNDLED_WEIGHTS, tmp_path / "run.safetensors")
+    meta = json.loads(open(BUNDLED_WEIGHTS.replace(".safetensors", ".json")).read())
+    assert unknown_words(["a zebra"]) is not None
+    meta["data"]["train_captions"] = [*meta["data"]["train_captions"], "a zebra"]
+    (tmp_path / "run.json").write_text(json.dumps(meta))
+    enc = load_encoder(f"bundled:{tmp_path / 'run.safetensors'}")
+    assert enc.name == "bundled" and enc.pretrained == str(tmp_path / "run.safetensors")
+    shipped = bundled_encoder("cpu")
+    assert all(torch.equal(a, b) for a, b in zip(enc.model.state_dict().values(), shipped.model.state_dict().values()))
+    assert unknown_words(["a zebra"], enc.pretrained) is None
+    with pytest.raises(EncoderError, match="^'bundled:' needs a weights path"):
+        load_encoder("bundled:")
+    with pytest.raises(EncoderError, match="^no bundled weights at"):
+        load_encoder(f"bundled:{tmp_path / 'missing.safetensors'}")

@@ -7,6 +7,8 @@
     tiny | tiny:/path.safetensors a tiny random ViT built by the same open_clip code (tests, CI)
     bundled                       mideform's own small text–image ViT, shipped in the package
                                   (trained on renders of procedural shapes; see training/)
+    bundled:/path.safetensors     other weights of the bundled architecture (a training/ run's output,
+                                  its .json beside it)
     auto                          ViT-B-32:openai if its weights are on this machine, else bundled
 
 Weights for a tag are looked up by ``weights`` (local caches only, unless MIDEFORM_ALLOW_DOWNLOAD=1).
@@ -121,22 +123,23 @@ def _words(text: str) -> list[str]:
     return re.findall(r"[a-z]+", text.lower())
 
 
-def bundled_vocabulary() -> tuple[frozenset[str], dict]:
+def bundled_vocabulary(weights: str | None = None) -> tuple[frozenset[str], dict]:
     """(every word of the bundled model's training captions, its ``data`` record: families, sizes, …).
 
     The bundled model tokenizes like CLIP, so any word gets tokens; only these were trained on.
+    weights : the .safetensors whose .json to read; None: the shipped ones.
     """
     import json
 
-    with open(BUNDLED_WEIGHTS.replace(".safetensors", ".json")) as f:
+    with open(os.path.splitext(weights or BUNDLED_WEIGHTS)[0] + ".json") as f:
         data = json.load(f).get("data", {})
     return frozenset(w for c in data.get("train_captions", ()) for w in _words(c)), data
 
 
-def unknown_words(prompts) -> str | None:
-    """One line naming the words of ``prompts`` the bundled model never saw in training, and what it
-    knows; None when it knows every word."""
-    known, data = bundled_vocabulary()
+def unknown_words(prompts, weights: str | None = None) -> str | None:
+    """One line naming the words of ``prompts`` the bundled model (``weights``; None: the shipped ones)
+    never saw in training, and what it knows; None when it knows every word."""
+    known, data = bundled_vocabulary(weights)
     unknown = list(dict.fromkeys(w for p in prompts if p for w in _words(p) if w not in known))
     if not unknown:
         return None
@@ -176,6 +179,10 @@ def load_encoder(spec: str = DEFAULT_SPEC, device: torch.device | str | None = N
     if unknown:
         raise EncoderError(f"unknown tiny encoder options {sorted(unknown)}; valid: {sorted(_TINY_OPTIONS)}")
     head, sep, tail = spec.partition(":")
+    if head == BUNDLED and not tiny_options:
+        if not tail:
+            raise EncoderError("'bundled:' needs a weights path, e.g. bundled:/path/bundled.safetensors")
+        return bundled_encoder(device, tail)
     if head == "random":
         if not tail:
             raise EncoderError("'random:' needs an architecture, e.g. random:ViT-B-32")
