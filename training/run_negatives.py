@@ -133,9 +133,7 @@ def main(argv=None) -> int:
     data = mine(enc, a.objects, a.seed, a.iters, a.snap_every, a.views, a.attribute, tuple(a.families), a.max_twist)
     if not data:
         raise SystemExit(f"no run kept a snapshot twisted less than {a.max_twist:g}°: nothing to write")
-    from mideform.guidance.encoders.specs import BUNDLED_WEIGHTS
-
-    sha = hashlib.sha256(Path(a.weights or BUNDLED_WEIGHTS).read_bytes()).hexdigest()
+    sha = hashlib.sha256(Path(enc.pretrained).read_bytes()).hexdigest()  # the weights the runs used
     data["meta"] = np.array(json.dumps(dict(vars(a), weights_sha256=sha, seconds=round(time.time() - t0))))
     np.savez_compressed(a.out, **data)
     print(f"wrote {a.out}: {len({k.split('/')[0] for k in data if '/' in k})} objects, {time.time() - t0:.0f} s")

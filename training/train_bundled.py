@@ -1533,7 +1533,7 @@ def main():
                    help="with --contrast: the third image is a snapshot of a model's own run asked for a twist "
                         "(training/run_negatives.py's FILEs, procedural training objects: one per round of "
                         "mining), and the twist's text change must score the twist's change above the run's "
-                        "(trials V, W)")
+                        "(trials V–Y)")
     p.add_argument("--contrast-images", type=float, default=0.0, metavar="W",
                    help="with --contrast: each of the two changed captions must also pick its own image among the "
                         "object's three, with weight W (directions.contrast_image_loss)")

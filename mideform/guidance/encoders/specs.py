@@ -97,6 +97,11 @@ def tiny_encoder(
     return ClipEncoder(TINY, checkpoint, device, config=config, seed=seed)
 
 
+def _bundled_config_path(weights: str | None = None) -> str:
+    """The .json beside bundled-architecture ``weights`` (None: the shipped ones): model config and training data."""
+    return os.path.splitext(weights or BUNDLED_WEIGHTS)[0] + ".json"
+
+
 def bundled_encoder(device: torch.device | str | None = None, weights: str | None = None) -> ClipEncoder:
     """mideform's bundled text–image ViT (weights and model config in ``mideform/weights``).
 
@@ -106,7 +111,7 @@ def bundled_encoder(device: torch.device | str | None = None, weights: str | Non
     import json
 
     path = weights or BUNDLED_WEIGHTS
-    meta_path = os.path.splitext(path)[0] + ".json"
+    meta_path = _bundled_config_path(weights)
     if not (os.path.isfile(path) and os.path.isfile(meta_path)):
         if weights is None:
             raise EncoderError(
@@ -131,7 +136,7 @@ def bundled_vocabulary(weights: str | None = None) -> tuple[frozenset[str], dict
     """
     import json
 
-    with open(os.path.splitext(weights or BUNDLED_WEIGHTS)[0] + ".json") as f:
+    with open(_bundled_config_path(weights)) as f:
         data = json.load(f).get("data", {})
     return frozenset(w for c in data.get("train_captions", ()) for w in _words(c)), data
 
@@ -173,16 +178,16 @@ def load_encoder(spec: str = DEFAULT_SPEC, device: torch.device | str | None = N
     if not isinstance(spec, str) or not spec.strip():
         raise EncoderError(f"empty encoder spec; valid examples: {_SPEC_EXAMPLES}")
     spec = spec.strip()
-    if spec in (BUNDLED, "auto") and not tiny_options:
-        return bundled_encoder(device) if spec == BUNDLED else auto_encoder(device)[0]
+    if spec == "auto" and not tiny_options:
+        return auto_encoder(device)[0]
     unknown = set(tiny_options) - _TINY_OPTIONS
     if unknown:
         raise EncoderError(f"unknown tiny encoder options {sorted(unknown)}; valid: {sorted(_TINY_OPTIONS)}")
     head, sep, tail = spec.partition(":")
     if head == BUNDLED and not tiny_options:
-        if not tail:
+        if sep and not tail:
             raise EncoderError("'bundled:' needs a weights path, e.g. bundled:/path/bundled.safetensors")
-        return bundled_encoder(device, tail)
+        return bundled_encoder(device, tail or None)
     if head == "random":
         if not tail:
             raise EncoderError("'random:' needs an architecture, e.g. random:ViT-B-32")
