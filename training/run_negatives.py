@@ -1,7 +1,10 @@
 """Negatives mined from runs: what the bundled model's own runs make of procedural objects.
 
-    python training/run_negatives.py --out runs.npz [--weights W.safetensors] [--objects 24] [--iters 40]
-                                     [--snap-every 10] [--views 6] [--attribute twisted] [--seed 0]
+    python training/run_negatives.py --out runs.npz [--weights W.safetensors] [--objects 12] [--iters 80]
+                                     [--snap-every 20] [--views 6] [--attribute twisted] [--seed 0]
+
+The defaults are stage 19's rounds (``objects_directions.md``): 12 objects of the families with legs
+or a lamp's arm and spot (``FAMILIES``), 80 iterations, a snapshot every 20.
 
 Each object is drawn from the training families and band (``objects.object_mesh``, never a
 reference mesh), plain and turned as ``ShapeRenderer.contrast_meshes`` draws it, and deformed by
@@ -37,6 +40,7 @@ from training.families import caption  # noqa: E402
 from training.objects import OBJECTS, SPOT, attribute_mesh, object_mesh  # noqa: E402
 
 MAX_TWIST = 15.0  # degrees: a kept snapshot twists less than this, the goal of a run (no negative of itself)
+FAMILIES = ("chair", "table", "stool", "animal", SPOT, "lamp")  # stage 19's: the families with legs, and the lamp
 
 
 def source_object(family: str, rng: np.random.Generator, band: str = "train"):
@@ -66,8 +70,8 @@ def run_snapshots(encoder, Vp: np.ndarray, F: np.ndarray, family: str, attribute
         return out
 
 
-def mine(encoder, n_objects: int, seed: int = 0, iters: int = 40, snap_every: int = 10, views: int = 6,
-         attribute: str = "twisted", families=OBJECTS + (SPOT,), max_twist: float = MAX_TWIST, log=print) -> dict:
+def mine(encoder, n_objects: int, seed: int = 0, iters: int = 80, snap_every: int = 20, views: int = 6,
+         attribute: str = "twisted", families=FAMILIES, max_twist: float = MAX_TWIST, log=print) -> dict:
     """{key: array} as the module's docstring describes, for ``n_objects`` objects, their families in
     turn from ``families``; an object none of whose snapshots stays under ``max_twist`` is left out."""
     rng = np.random.default_rng(seed)
@@ -107,12 +111,13 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", required=True, help="the .npz to write")
     p.add_argument("--weights", default=None, help="bundled-architecture weights (default: the shipped)")
-    p.add_argument("--objects", type=int, default=24, help="objects to run (families in turn)")
-    p.add_argument("--iters", type=int, default=40, help="iterations of each run")
-    p.add_argument("--snap-every", type=int, default=10, help="a snapshot every N iterations")
+    p.add_argument("--objects", type=int, default=12, help="objects to run (families in turn)")
+    p.add_argument("--iters", type=int, default=80, help="iterations of each run")
+    p.add_argument("--snap-every", type=int, default=20, help="a snapshot every N iterations")
     p.add_argument("--views", type=int, default=6, help="views an iteration")
     p.add_argument("--attribute", default="twisted", help="the attribute each run is asked for")
-    p.add_argument("--families", nargs="+", default=list(OBJECTS + (SPOT,)), help="object families, in turn")
+    p.add_argument("--families", nargs="+", default=list(FAMILIES),
+                   help=f"object families, in turn, of {', '.join(OBJECTS + (SPOT,))}")
     p.add_argument("--max-twist", type=float, default=MAX_TWIST, help="keep snapshots twisted less than this (°)")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
