@@ -3,8 +3,8 @@
     python training/run_negatives.py --out runs.npz [--weights W.safetensors] [--objects 12] [--iters 80]
                                      [--snap-every 20] [--views 6] [--attribute twisted] [--seed 0]
 
-The defaults are stage 19's rounds (``objects_directions.md``): 12 objects of the families with legs
-or a lamp's arm and spot (``FAMILIES``), 80 iterations, a snapshot every 20.
+The defaults are stage 19's rounds (``objects_directions.md``): 12 objects of every family but the
+surfaces of revolution (``FAMILIES``), 80 iterations, a snapshot every 20.
 
 Each object is drawn from the training families and band (``objects.object_mesh``, never a
 reference mesh), plain and turned as ``ShapeRenderer.contrast_meshes`` draws it, and deformed by
@@ -40,7 +40,8 @@ from training.families import caption  # noqa: E402
 from training.objects import OBJECTS, SPOT, attribute_mesh, object_mesh  # noqa: E402
 
 MAX_TWIST = 15.0  # degrees: a kept snapshot twists less than this, the goal of a run (no negative of itself)
-FAMILIES = ("chair", "table", "stool", "animal", SPOT, "lamp")  # stage 19's: the families with legs, and the lamp
+# stage 19's, in its order: vase, cup and bottle are left out, a twist maps them onto themselves
+FAMILIES = ("chair", "table", "stool", "animal", SPOT, "lamp")
 
 
 def source_object(family: str, rng: np.random.Generator, band: str = "train"):
