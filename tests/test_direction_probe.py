@@ -26,7 +26,10 @@ def test_the_table_is_the_mean_of_its_camera_seeds_with_signed_twists(direction_
     enc = load_encoder("bundled")
     runs = [direction_probe.probe(enc, 2, 32, P, F0, "sphere", seed, (), (-30, 0, 30)) for seed in (1, 2)]
     assert [r["deformation"] for r in runs[0]] == ["-30°", "0°", "30°", "cube 25%", "cube 50%", "cube 75%"]
-    assert all(v == 0.0 for k, v in runs[0][1].items() if k.startswith("dir"))  # the plain shape against itself
+    # The plain shape against itself: zero but for the renderer's float noise. Not exactly 0: CI's
+    # machine once gave a non-zero value (the two renders of the same mesh need not be bit-identical
+    # across machines); a twist of 1° already scores 0.04-0.16 on some prompt here.
+    assert max(abs(v) for k, v in runs[0][1].items() if k.startswith("dir")) < 1e-3
     assert runs[0][0]["cos 'a twisted sphere'"] != runs[1][0]["cos 'a twisted sphere'"]  # the seeds' cameras differ
     out = subprocess.run([sys.executable, str(SCRIPT), "--views", "2", "--res", "32", "--twists", "-30", "0", "30",
                           "--stretches", "--seeds", "1", "2"], capture_output=True, text=True, timeout=600)
