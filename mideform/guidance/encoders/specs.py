@@ -111,7 +111,7 @@ def bundled_encoder(device: torch.device | str | None = None, weights: str | Non
     import json
 
     path = weights or BUNDLED_WEIGHTS
-    meta_path = _bundled_config_path(weights)
+    meta_path = _bundled_config_path(path)
     if not (os.path.isfile(path) and os.path.isfile(meta_path)):
         if weights is None:
             raise EncoderError(
