@@ -3,8 +3,8 @@
     python training/run_negatives.py --out runs.npz [--weights W.safetensors] [--objects 12] [--iters 80]
                                      [--snap-every 20] [--views 6] [--attribute twisted] [--seed 0]
 
-The defaults are stage 19's rounds (``objects_directions.md``): 12 objects of every family but the
-surfaces of revolution (``FAMILIES``), 80 iterations, a snapshot every 20.
+The defaults are stage 19's rounds (``objects_directions.md``): 12 objects of ``FAMILIES`` (vase, cup
+and bottle left out), 80 iterations, a snapshot every 20.
 
 Each object is drawn from the training families and band (``objects.object_mesh``, never a
 reference mesh), plain and turned as ``ShapeRenderer.contrast_meshes`` draws it, and deformed by
