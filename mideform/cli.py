@@ -183,17 +183,15 @@ def _dispatch(args) -> int:
         print(json.dumps({k: summary[k] for k in ("iterations_done", "wall_time_s", "final_losses", "outputs")}, indent=2))
         return 0
     if args.command == "apply":
+        from .outputs import backoff_note
         from .replay import apply_run, parse_strengths
 
         result = apply_run(args.run_dir, parse_strengths(args.strength), args.out, images=not args.no_images,
                            allow_intersections=args.allow_intersections)
         for path, s, w, rec, t in zip(result["outputs"], result["strengths"], result["written"], result["intersections"],
                                       result["solve_s"]):
-            note = ""
-            if rec and rec["new_pairs_before"] and rec["allowed"]:
-                note = f"; {rec['new_pairs_before']} new self-intersecting face pairs, kept"
-            elif w != s:
-                note = f"; written at strength {w:.4g}: at {s:g} it intersects itself in {rec['new_pairs_before']} new face pairs"
+            note = backoff_note(rec, f"strength {s:g}") if rec else None
+            note = f"; {note}" if note else ""
             print(f"strength {s:g}: {path} (solve {1000 * t:.1f} ms{note})")
         if result["strip"]:
             print(f"strip: {result['strip']}")

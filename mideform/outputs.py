@@ -14,14 +14,15 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_write_bytes
-from .geometry.intersections import backtrack, new_pairs, obj_written
+from .geometry.backoff import back_off
+from .geometry.intersections import find_intersections, intersecting_pairs, obj_written, pairs_not_in
 from .io import correspondence_colors, write_obj, write_ply
 from .io.gltf import GLTF_EXTENSIONS, gltf_written, write_gltf_like
 from .io.obj_template import material_files, write_obj_like
 from .io.ply import ply_vertex_properties
 from .io.writers import write_ply_like
 
-__all__ = ["untangled", "written_positions", "write_json", "write_mesh_outputs", "write_result_mesh", "result_name", "copy_materials"]
+__all__ = ["untangled", "backoff_note", "written_source_pairs", "written_positions", "write_json", "write_mesh_outputs", "write_result_mesh", "result_name", "copy_materials"]
 
 
 def write_json(path, obj) -> None:
@@ -46,27 +47,68 @@ def written_positions(loaded, V_file) -> np.ndarray:
     return gltf_written(loaded.gltf, V_file) if loaded.gltf is not None else obj_written(V_file)
 
 
-def untangled(loaded, transform, V_source, vertices_at, s_max: float = 1.0, allow: bool = False):
-    """The strongest strength in [0, s_max] whose mesh adds no self-intersection to the source.
+def written_source_pairs(loaded, transform, V_source) -> np.ndarray:
+    """(j,2) the source's own crossing face pairs, on its coordinates as a result file holds them."""
+    return intersecting_pairs(_as_written(loaded, transform, V_source), loaded.F_file)
+
+
+def _as_written(loaded, transform, V) -> np.ndarray:
+    return written_positions(loaded, loaded.to_file_order(transform.invert(np.asarray(V, dtype=np.float64))))
+
+
+def untangled(loaded, transform, V_source, vertices_at, s_max: float = 1.0, allow: bool = False,
+              domain: str = "vertices", mirror=None, source_pairs=None):
+    """The result moved back where, as written, it adds a self-intersection the source does not have.
 
     loaded : LoadedMesh; transform : NormalizeTransform; V_source : (n,3) unit-frame source;
-    vertices_at : s -> (n,3) unit-frame mesh at strength s (s_max: the result). The check runs on
-    the mesh as written (input frame, file order, the file's rounding) and compares sets of face
-    pairs with the source's (``geometry.intersections.backtrack``). allow : keep s_max and only
-    count the new pairs. Returns (s, {"s", "s_dirty", "new_pairs_before", "new_pairs_after",
-    "source_pairs", "checks", "allowed"}) for ``summary.json``.
+    vertices_at : strength -> (n,3) unit-frame mesh, for one strength (s_max: the result) or one
+    per element of ``domain`` ("faces" for Jacobians, "vertices" for offsets or a straight line);
+    mirror : (n,) each vertex's mirror image under --symmetry, or None. The check runs on the mesh
+    as written (input frame, file order, the file's rounding); only new intersections count, and
+    they are moved back locally, with one strength for the whole mesh as the fallback
+    (``geometry.backoff``). allow : keep the result and only report. source_pairs : the source's
+    own crossing pairs as written, when the caller has them (else found here).
+    Returns (V, record): the (n,3) unit-frame mesh to write and ``Backoff.summary()`` for
+    ``summary.json``.
     """
     def as_written(V):
-        return written_positions(loaded, loaded.to_file_order(transform.invert(np.asarray(V, dtype=np.float64))))
+        return _as_written(loaded, transform, V)
 
     if allow:
-        count = len(new_pairs(as_written(V_source), as_written(vertices_at(s_max)), loaded.F_file))
-        return s_max, {"s": s_max, "s_dirty": None, "new_pairs_before": count, "new_pairs_after": count,
-                       "source_pairs": None, "checks": 1, "allowed": True}
-    found = backtrack(vertices_at, loaded.F_file, V_source, s_max=s_max, as_written=as_written)
-    return found.s, {"s": found.s, "s_dirty": found.s_dirty, "new_pairs_before": found.new_pairs_before,
-                     "new_pairs_after": found.new_pairs_after, "source_pairs": found.source_pairs,
-                     "checks": len(found.checked), "allowed": False}
+        V = np.asarray(vertices_at(s_max), dtype=np.float64)
+        source = intersecting_pairs(as_written(V_source), loaded.F_file) if source_pairs is None else source_pairs
+        W = as_written(V)
+        found = find_intersections(W, loaded.F_file, source)
+        count = len(pairs_not_in(found.pairs, source))
+        return V, {"s": s_max, "s_max": s_max, "s_dirty": None, "mode": "allowed", "new_pairs_before": count,
+                   "new_pairs_after": count, "source_pairs": int(len(source)), "new_intersections": found.summary(W, loaded.F_file),
+                   "full_strength_share": 1.0, "lowest_strength": s_max, "kept": 1.0, "radius": None,
+                   "checks": 1, "allowed": True}
+    found = back_off(vertices_at, loaded.F, V_source, domain, s_max=s_max, as_written=as_written,
+                     F_check=loaded.F_file, mirror=mirror,
+                     source_pairs=source_pairs)
+    return found.V, found.summary()
+
+
+def backoff_note(record: dict, what: str) -> str | None:
+    """One line for the user about what the intersection check did to ``what``, or None if nothing."""
+    new = record.get("new_intersections", {})
+    n = new.get("count", 0)
+    things = f"{n} new self-intersection{'s' if n != 1 else ''}"
+    if record["mode"] == "allowed":
+        return None if not n else f"{what} has {things} ({new['pairs']} face pairs) the source does not (kept: --allow-intersections)"
+    if record["mode"] == "clean":
+        return None
+    kept = f"the edit kept to {record['kept']:.2f} of its size"
+    if record["mode"] == "local":
+        return (f"{what}: {things} moved back locally: {100 * record['full_strength_share']:.0f} % of the faces at "
+                f"full strength, {kept}, lowest strength {record['s']:.4g} (--allow-intersections keeps it as made)")
+    if record["s"] == 0.0:
+        at = "; ".join(f"{w['pairs']} pairs at ({', '.join(f'{x:.3g}' for x in w['at'])})" for w in new.get("where", [])[:3])
+        return (f"warning: {what} is written as the source: {things} ({at}) could not be moved back locally or along the line "
+                "from the source; --allow-intersections keeps it as made")
+    return (f"{what}: {things} could not be moved back locally; written at strength {record['s']:.4g} everywhere, "
+            f"{kept} (--allow-intersections keeps it as made)")
 
 
 def result_name(loaded) -> str:

@@ -4,9 +4,10 @@ The map from Jacobians to vertices is affine and prefactored, so the mesh at str
 solve from J₀ + s·(J − J₀), J the run's last Jacobians: s = 0 gives the source, s = 1 the run's
 ``result.obj`` (to float rounding), s > 1 exaggerates. The run's own constraints (region,
 anchors, symmetry) hold at every strength, and the outputs keep the input's UVs and materials
-as ``result.obj`` does. As ``deform`` does, a strength whose mesh would intersect itself where the
-source does not is lowered to the strongest one in [0, S] verified to add none, and reported
-(``allow_intersections`` keeps it).
+as ``result.obj`` does. As ``deform`` does, a strength whose mesh would add a self-intersection
+the source does not have is moved back where it would (J₀ + s_f·(J − J₀), s_f lowered around
+each new intersection only; one strength for the whole mesh when that cannot clear it), and
+reported (``allow_intersections`` keeps it).
 """
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ from .geometry import normalize
 from .optimize.constraints import constraints_for
 from .optimize.parameterization import make_parameterization
 from .io.gltf import GLTF_EXTENSIONS
-from .outputs import copy_materials, result_name, untangled, write_result_mesh
+from .outputs import copy_materials, result_name, untangled, write_result_mesh, written_source_pairs
 from .run import CHECKPOINT, RUN_FILE, RunError, load_input
 
 __all__ = ["apply_run", "parse_strengths", "strength_paths"]
@@ -77,9 +78,9 @@ def apply_run(run_dir, strengths, out, *, images: bool = True, allow_intersectio
     out : the mesh file for one strength; for several, ``<stem>_s<value>.obj`` beside it and,
     with ``images``, ``<stem>_strip.png`` (the meshes left to right in correspondence colours).
     allow_intersections : write each strength as asked even where it adds self-intersections.
-    Returns {"outputs": [paths], "strengths": asked, "written": the strengths written (lowered where
-    they added self-intersections), "intersections": per strength the search's record (None for
-    0), "solve_s": [seconds per strength], "strip": path or None}.
+    Returns {"outputs": [paths], "strengths": asked, "written": per strength the lowest strength
+    written anywhere (lowered where it added self-intersections), "intersections": per strength
+    the search's record (None for 0), "solve_s": [seconds per strength], "strip": path or None}.
     """
     run_dir, out = Path(run_dir), Path(out)
     if out.is_dir():
@@ -93,6 +94,7 @@ def apply_run(run_dir, strengths, out, *, images: bool = True, allow_intersectio
     if param.shape != field.parameter.shape:
         raise RunError(f"{run_dir}: the checkpoint does not fit the mesh {loaded.path} (was it changed?)")
     paths, times, meshes, written, records = strength_paths(out, strengths), [], [], [], []
+    source_pairs = written_source_pairs(loaded, transform, V_unit)
     out.parent.mkdir(parents=True, exist_ok=True)
     for s, path in zip(strengths, paths):
         t0 = time.perf_counter()
@@ -101,11 +103,10 @@ def apply_run(run_dir, strengths, out, *, images: bool = True, allow_intersectio
         record = None
         if s != 0.0:  # along the line to S, either way (S < 0 reverses the deformation)
             sign = 1.0 if s > 0 else -1.0
-            t, record = untangled(loaded, transform, V_unit, lambda u: field.vertices_at(param, sign * u), abs(s),
-                                  allow=allow_intersections)
-            if t != abs(s):
-                V = field.vertices_at(param, sign * t)
-            s = sign * t
+            V, record = untangled(loaded, transform, V_unit, lambda u: field.vertices_at(param, sign * np.asarray(u)),
+                                  abs(s), allow=allow_intersections, domain=field.strength_domain,
+                                  mirror=field.constraints.pair, source_pairs=source_pairs)
+            s = sign * record["s"]
         written.append(s)
         records.append(record)
         meshes.append(V)

@@ -27,7 +27,7 @@ from .guidance.losses import LOSS_NAMES
 from .guidance.targets import read_image_targets, target_labels
 from .optimize.constraints import constraints_for
 from .optimize.deformation import STAGES, Deformation, encoder_precision
-from .outputs import untangled, write_json, write_mesh_outputs, write_result_mesh
+from .outputs import backoff_note, untangled, write_json, written_source_pairs, write_mesh_outputs, write_result_mesh
 from .render.backend import VARIANTS, make_deterministic, resolve_device
 from .render.previews import preview_images, preview_layers, save_exr, save_png
 from .render.scenes import scene_mesh_file
@@ -70,7 +70,8 @@ class _Run:
     """What the loop and the outputs share: the folder, the mesh and its frame, the state, the log.
 
     snapshots : [(iterations done, (n,3) vertices in the unit frame)], kept in memory for the figures.
-    best : {loss name: {"loss": float, "iteration": int, "V": (n,3) float32 tensor, unit frame}}.
+    best : {loss name: {"loss": float, "iteration": int, "V": (n,3) float32 tensor, unit frame,
+    "param": the parameter V was solved from (None in a checkpoint written before it was kept)}}.
     """
 
     out: Path
@@ -84,6 +85,7 @@ class _Run:
     best: dict = field(default_factory=dict)
     done: int = 0
     wall: float = 0.0
+    source_pairs: np.ndarray | None = None  # the source's own crossing pairs as written (found once)
 
 
 # --- output folder -----------------------------------------------------------------------------------
@@ -298,7 +300,8 @@ def _keep_best(run: _Run, step) -> None:
         if step.vertices is None or loss is None or not np.isfinite(loss):
             continue
         if name not in run.best or loss < run.best[name]["loss"]:
-            run.best[name] = {"loss": float(loss), "iteration": int(step.iteration), "V": step.vertices.clone()}
+            run.best[name] = {"loss": float(loss), "iteration": int(step.iteration), "V": step.vertices.clone(),
+                              "param": None if step.parameter is None else step.parameter.clone()}
 
 
 def _save_checkpoint(run: _Run) -> None:
@@ -342,32 +345,48 @@ def _read_snapshots(run: _Run) -> list:
     return found
 
 
-def _untangle(run: _Run, V_src: np.ndarray, V: np.ndarray, what: str) -> tuple[np.ndarray, dict]:
-    """V (n,3, unit frame) moved back along the straight line from the source until, as written,
-    it adds no self-intersection (``outputs.untangled``; the solve is affine, so this is the line
-    J₀ + s·(J − J₀) and the run's constraints hold on it); one line says so when it moves."""
-    s, record = untangled(run.loaded, run.transform, V_src, lambda t: V_src + t * (V - V_src),
-                          allow=run.cfg.allow_intersections)
-    if record["allowed"] and record["new_pairs_before"]:
-        print(f"mideform: {what} intersects itself in {record['new_pairs_before']} face pairs the source does not "
-              "(kept: --allow-intersections)", file=sys.stderr)
-    elif s < 1.0:
-        print(f"mideform: {what} intersected itself in {record['new_pairs_before']} face pairs the source does not; "
-              f"written at {s:.4f} of the way from the source, where it adds none (--allow-intersections keeps it)",
-              file=sys.stderr)
-    return V_src + s * (V - V_src), record
+def _untangle(run: _Run, V_src: np.ndarray, V: np.ndarray, what: str, parameter=None) -> tuple[np.ndarray, dict]:
+    """V (n,3, unit frame) moved back where, as written, it adds a self-intersection
+    (``outputs.untangled``): with its parameter, J₀ + s_f·(J − J₀) solved (or V₀ + s_v·D), else
+    per vertex on the straight line from the source (the solve is affine, so a single strength is
+    the line J₀ + s·(J − J₀) and the run's constraints hold on it); one line says what it did."""
+    param = run.deformation.param
+    if parameter is not None and not _solves_to(param, parameter, V):
+        parameter = None  # the parameter does not give V (another version's checkpoint): the line, per vertex
+
+    def vertices_at(s):
+        s = np.asarray(s, dtype=np.float64)
+        if s.ndim and parameter is not None:
+            return param.vertices_at(parameter, s)
+        return V_src + (s[:, None] if s.ndim else s) * (V - V_src)
+
+    domain = param.strength_domain if parameter is not None else "vertices"
+    V_out, record = untangled(run.loaded, run.transform, V_src, vertices_at, allow=run.cfg.allow_intersections,
+                              domain=domain, mirror=param.constraints.pair, source_pairs=run.source_pairs)
+    note = backoff_note(record, what)
+    if note:
+        print(f"mideform: {note}", file=sys.stderr)
+    return V_out, record
+
+
+def _solves_to(param, parameter, V: np.ndarray) -> bool:
+    """Whether ``parameter`` solved in float64 gives V (n,3) to float32 rounding (1e-5 of its size)."""
+    V_param = param.vertices_at(parameter, 1.0)
+    return V_param.shape == V.shape and float(np.abs(V_param - V).max()) <= 1e-5 * max(1.0, float(np.abs(V).max()))
 
 
 def _finish(run: _Run, images: bool, exr: bool = False, interrupted: bool = False) -> dict:
     """The outputs of a run so far: meshes, renders, figures and summary.json; returns the summary."""
     d, cfg, loaded = run.deformation, run.cfg, run.loaded
     V_src = d.V0.double().cpu().numpy()
-    V_res, intersections = _untangle(run, V_src, _current_vertices(d), "the result")
+    run.source_pairs = written_source_pairs(loaded, run.transform, V_src)
+    V_res, intersections = _untangle(run, V_src, _current_vertices(d), "the result", d.param.parameter)
     paths = write_mesh_outputs(run.out, loaded, run.transform, V_src, V_res)
     best_intersections = {}
     for name, best in run.best.items():
         paths[f"best_{name}"] = run.out / f"best_{name}.obj"
-        V_best, best_intersections[name] = _untangle(run, V_src, best["V"].double().cpu().numpy(), f"best_{name}.obj")
+        V_best, best_intersections[name] = _untangle(run, V_src, best["V"].double().cpu().numpy(), f"best_{name}.obj",
+                                                        best.get("param"))
         write_result_mesh(paths[f"best_{name}"], loaded, _in_input_frame(run, V_best))
     if images:
         for name, img in preview_images(d.renderer, V_res).items():

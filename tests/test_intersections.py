@@ -3,8 +3,9 @@ on hand-made meshes whose contact strengths are computed by hand."""
 import numpy as np
 import pytest
 
-from mideform.geometry.intersections import (backtrack, intersecting_pairs, new_pairs, obj_written,
+from mideform.geometry.intersections import (find_intersections, intersecting_pairs, new_pairs, obj_written,
                                              pairs_not_in)
+from mideform.geometry.line_search import backtrack
 from mideform.geometry.shapes import cube, icosphere
 from mideform.io import load_mesh, write_obj
 from mideform.io.obj_template import write_obj_like
@@ -100,15 +101,19 @@ def test_the_sources_own_intersections_are_not_new():
     assert intersecting_pairs(V1, F).tolist() == [[0, 2]] and n_new(V0, V1, F) == 0
     found = backtrack(line(V0, V1), F, V0)
     assert found.clean and found.s == 1.0 and found.source_pairs == 1 and found.new_pairs_before == 0
-    # through the plate: (0, 1) is new, (0, 2) is kept and not counted; s* = 0.7/1.2 again
+    # through the same plate: a new pair (0, 1), but on the plate face that crosses in the source,
+    # so the source's intersection grown, not a new one: kept
     V1 = np.vstack([plate_and_upright(-0.5), third])
     assert new_pairs(V0, V1, F).tolist() == [[0, 1]]
-    found = backtrack(line(V0, V1), F, V0)
-    assert found.new_pairs_before == 1 and 7 / 12 - TOL <= found.s < 7 / 12
-    # sets, not counts: the third triangle leaves the plate as the upright enters it, one pair each
-    V1 = np.vstack([plate_and_upright(-0.5), third + [0, 0, 2]])
-    assert len(intersecting_pairs(V1, F)) == len(intersecting_pairs(V0, F)) == 1
-    assert new_pairs(V0, V1, F).tolist() == [[0, 1]] and not backtrack(line(V0, V1), F, V0).clean
+    assert find_intersections(V1, F, intersecting_pairs(V0, F)).new_count == 0
+    assert backtrack(line(V0, V1), F, V0).clean
+    # through a second plate of its own (face 3, far from the crossing faces): new; s* = 0.7/1.2
+    F4 = np.array([[0, 1, 2], [3, 4, 5], [6, 7, 8], [9, 10, 11]])
+    V0 = np.vstack([PLATE, UPRIGHT + [0, 0, 0.7], third + [10, 0, 0], PLATE + [10, 0, 0]])
+    V1 = np.vstack([PLATE, UPRIGHT + [0, 0, -0.5], third + [10, 0, 0], PLATE + [10, 0, 0]])
+    assert intersecting_pairs(V0, F4).tolist() == [[2, 3]]
+    found = backtrack(line(V0, V1), F4, V0)
+    assert found.new_pairs_before == 1 and 7 / 12 - TOL <= found.s < 7 / 12 and found.source_pairs == 1
 
 
 def test_a_clean_result_is_kept_without_a_search():

@@ -29,17 +29,24 @@ def pushed(V, amount):
     return V
 
 
+def line(V0, V1):
+    """The mesh at strength t, one number or one per vertex."""
+    return lambda t: V0 + np.reshape(t, (-1, 1)) * (V1 - V0)
+
+
 def test_untangled_backs_off_to_just_before_the_cubes_touch():
     V, F = two_cubes()
     loaded = mesh_from_arrays(V, F)
     V_unit, transform = normalize(V)
     target = transform.apply(pushed(V, 1.0))
-    s, record = untangled(loaded, transform, V_unit, lambda t: V_unit + t * (target - V_unit))
+    _, record = untangled(loaded, transform, V_unit, line(V_unit, target))
+    s = record["s"]
     # contact at t = 0.5 (the gap); the written mesh is checked clean, 1/64 further is not
     assert 0.5 - 1 / 64 <= s <= 0.5 and record["s_dirty"] <= s + 1 / 64 and record["new_pairs_before"] > 0
     assert record["new_pairs_after"] == 0 and not record["allowed"]
-    s_allowed, kept = untangled(loaded, transform, V_unit, lambda t: V_unit + t * (target - V_unit), allow=True)
-    assert s_allowed == 1.0 and kept["new_pairs_after"] == kept["new_pairs_before"] == record["new_pairs_before"]
+    V_allowed, kept = untangled(loaded, transform, V_unit, line(V_unit, target), allow=True)
+    assert kept["s"] == 1.0 and kept["new_pairs_after"] == kept["new_pairs_before"] == record["new_pairs_before"]
+    np.testing.assert_array_equal(V_allowed, line(V_unit, target)(1.0))
 
 
 def test_a_result_that_intersects_itself_is_written_where_it_does_not(tmp_path, monkeypatch, capsys):
@@ -58,7 +65,7 @@ def test_a_result_that_intersects_itself_is_written_where_it_does_not(tmp_path, 
     further = V + (record["s_dirty"] - 0.0) * (pushed(V, 1.0) - V)
     assert len(new_pairs(V, further, F)) > 0  # at most 1/64 further along, it would intersect
     err = capsys.readouterr().err
-    assert sum("intersected itself" in line for line in err.splitlines()) == 1
+    assert sum("new self-intersection moved back locally" in line for line in err.splitlines()) == 1
     saved = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert saved["intersections"]["s"] == record["s"] and "intersections" in saved["best"]["clip"]
 
@@ -109,8 +116,8 @@ def test_apply_lowers_a_strength_that_would_intersect_and_reports_it(tmp_path, c
     assert main(["apply", str(tmp_path / "run"), "--strength", "1,2", "--out", str(tmp_path / "s.obj"),
                  "--no-images"]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert "written at strength" not in out[0] and "written at strength" in out[1]  # 1: clean; 2: into the other
-    written = float(out[1].split("written at strength ")[1].split(":")[0])
+    assert "lowest strength" not in out[0] and "lowest strength" in out[1]  # 1: clean; 2: into the other
+    written = float(out[1].split("lowest strength ")[1].split(" ")[0])
     assert 4 / 3 - 2 / 64 <= written <= 4 / 3  # the cubes touch at 0.5 / 0.375; the search is to 1/64 of 2
     assert len(new_pairs(V, load_mesh(tmp_path / "s_s2.obj").V_file, F)) == 0
     assert main(["apply", str(tmp_path / "run"), "--strength", "2", "--out", str(tmp_path / "raw.obj"),

@@ -9,7 +9,7 @@ from __future__ import annotations
 import igl
 import numpy as np
 
-from ..geometry.intersections import intersecting_pairs, pairs_not_in
+from ..geometry.intersections import find_intersections, intersecting_pairs, pairs_not_in
 
 __all__ = ["metrics_report", "self_intersections", "face_orientation", "distortion", "chamfer", "sample_surface",
            "volume", "aspect_ratio", "chamfer_to_cube", "mesh_metrics", "geometry_in_style",
@@ -300,15 +300,21 @@ def mesh_metrics(V, F, V_source=None) -> dict:
     """Everything ``mideform metrics`` prints for one mesh (and its source, same connectivity).
 
     With a source also: "new_self_intersections" (pairs the source has not, as
-    ``geometry.intersections.new_pairs``), "distortion", "geometry_in_style", "chamfer_to_source".
+    ``geometry.intersections.new_pairs``, and the intersections that touch none of the source's,
+    as ``find_intersections``: what ``deform`` moves back), "distortion", "geometry_in_style",
+    "chamfer_to_source".
     """
     pairs = intersecting_pairs(V, F)
     out = {"vertices": int(len(V)), "faces": int(len(F)), "self_intersections": self_intersections(V, F, pairs)}
     out.update(face_orientation(V, F, V_source))
     if V_source is not None:
-        new = pairs_not_in(pairs, intersecting_pairs(V_source, F))
+        source_pairs = intersecting_pairs(V_source, F)
+        new = pairs_not_in(pairs, source_pairs)
+        found = find_intersections(V, F, source_pairs).summary()
         out["new_self_intersections"] = {"pairs": int(len(new)),
-                                         "faces_involved": int(len(np.unique(new))) if len(new) else 0}
+                                         "faces_involved": int(len(np.unique(new))) if len(new) else 0,
+                                         "intersections": found["count"], "intersection_pairs": found["pairs"],
+                                         "moved_source_intersections": found["moved_source_intersections"]}
         out["distortion"] = distortion(V_source, V, F)
         out["geometry_in_style"] = geometry_in_style(V_source, V, F)
         out["chamfer_to_source"] = chamfer(V_source, F, V, F)

@@ -1,24 +1,31 @@
-"""Self-intersections of a triangle mesh, the ones a deformation added, and the strength to back off to.
+"""Self-intersections of a triangle mesh: the crossing face pairs, grouped into intersections, and
+the intersections a deformation added.
 
-A deformation may push one part of a mesh through another. ``intersecting_pairs`` lists the face
-pairs that cross (libigl's exact predicates), ``new_pairs`` the ones a result has and its source
-had not (sets of pairs, not counts: a pair that stops crossing does not pay for one that starts),
-and ``backtrack`` searches the straight line from the source (strength 0) to the result (strength
-``s_max``) for the strongest mesh verified to add none. ``obj_written`` rounds positions as an OBJ
-written by ``mideform.io`` holds them, so the check can run on the coordinates of the file.
+``intersecting_pairs`` lists the face pairs that cross (libigl's exact predicates). Pairs are
+grouped into *intersections*: connected sets of pairs, linked where their faces share a vertex or
+lie within one ring of each other (``group_pairs``), so that the curve along which one part
+crosses another is one intersection however many faces it runs through. ``find_intersections``
+says which intersections of a deformed mesh are *new*: those that touch none of the source's own
+intersecting faces (within one ring). One that does is the source's intersection moved, grown or
+shrunk. For a source without self-intersections every crossing pair is new, which is the strict
+rule. ``new_pairs`` is the plain set difference of face pairs (what ``mideform metrics`` also
+reports). ``obj_written`` rounds positions as an OBJ written by ``mideform.io`` holds them, so a
+check can run on the coordinates of the file. The search back towards the source is
+``geometry.backoff``.
 
 ``V`` is an (n,3) float array of positions, ``F`` an (m,3) int array of vertex indices.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Callable
+from dataclasses import dataclass
 
 import igl.predicates
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 
-__all__ = ["intersecting_pairs", "new_pairs", "pairs_not_in", "backtrack", "Backtrack", "obj_written",
-           "OBJ_DIGITS"]
+__all__ = ["intersecting_pairs", "new_pairs", "pairs_not_in", "group_pairs", "find_intersections", "Intersections",
+           "obj_written", "OBJ_DIGITS"]
 
 OBJ_DIGITS = 17  # significant digits of an OBJ position as mideform.io writes it (write_obj, write_obj_like)
 
@@ -116,140 +123,159 @@ def obj_written(V, digits: int = OBJ_DIGITS) -> np.ndarray:
     return np.array([float(f"{x:.{int(digits)}g}") for x in V.ravel()], dtype=np.float64).reshape(V.shape)
 
 
-@dataclass(frozen=True)
-class Backtrack:
-    """What ``backtrack`` found.
 
-    Attributes
-    ----------
-    s : float
-        The strength of the mesh to write: ``s_max`` when that mesh adds no intersections, else the
-        strongest strength found whose mesh is verified to add none (0 at worst: the source).
-    s_max : float
-        The strength asked for.
-    s_dirty : float or None
-        The checked strength just above ``s`` whose mesh adds intersections (``s_dirty - s <=
-        tol·s_max``); None when ``s == s_max``.
-    new_pairs_before : int
-        New intersecting pairs of the mesh at ``s_max``.
-    new_pairs_after : int
-        New intersecting pairs of the mesh at ``s``: 0, by construction.
-    pairs_before : (k,2) int64 numpy array
-        Those pairs at ``s_max`` (face indices, i < j).
-    source_pairs : int
-        Intersecting pairs of the source itself (never counted as new).
-    checked : list of (s, new pair count)
-        Every strength whose mesh was checked, in the order checked.
-    clean : bool
-        True when the mesh at ``s_max`` added no intersections (nothing searched, ``s == s_max``).
+
+def _near(F, n_verts: int | None = None) -> sp.csr_matrix:
+    """(n,n) bool: vertices within one ring of each other, the diagonal included."""
+    F = np.asarray(F, dtype=np.int64)
+    n = int(F.max()) + 1 if n_verts is None else int(n_verts)
+    i = np.concatenate([F[:, 0], F[:, 1], F[:, 2], np.arange(n)])
+    j = np.concatenate([F[:, 1], F[:, 2], F[:, 0], np.arange(n)])
+    A = sp.csr_matrix((np.ones(len(i), bool), (i, j)), shape=(n, n))
+    return (A + A.T).tocsr()
+
+
+def _incidence(faces, F, n: int) -> sp.csr_matrix:
+    """(len(faces), n) bool: each listed face's three vertices."""
+    faces = np.asarray(faces, dtype=np.int64)
+    rows = np.repeat(np.arange(len(faces)), 3)
+    return sp.csr_matrix((np.ones(3 * len(faces), bool), (rows, F[faces].ravel())), shape=(len(faces), n))
+
+
+def linked_faces(faces_a, faces_b, F, near: sp.csr_matrix | None = None) -> sp.csr_matrix:
+    """(len(faces_a), len(faces_b)) bool: the faces that share a vertex or lie within one ring.
+
+    faces_a, faces_b : (ka,), (kb,) int face indices into F (m,3); near : ``_near(F)``, if made.
     """
-
-    s: float
-    s_max: float
-    s_dirty: float | None
-    new_pairs_before: int
-    new_pairs_after: int
-    pairs_before: np.ndarray
-    source_pairs: int
-    checked: list = field(default_factory=list)
-    clean: bool = True
-
-    def summary(self) -> dict:
-        """A JSON-ready dict: s, s_max, s_dirty, the counts, clean, the pairs at s_max as lists."""
-        return {"s": self.s, "s_max": self.s_max, "s_dirty": self.s_dirty,
-                "new_pairs_before": self.new_pairs_before, "new_pairs_after": self.new_pairs_after,
-                "source_pairs": self.source_pairs, "clean": self.clean,
-                "pairs_before": self.pairs_before.tolist(), "checked": [list(c) for c in self.checked]}
+    F = np.asarray(F, dtype=np.int64)
+    near = _near(F) if near is None else near
+    n = near.shape[0]
+    return ((_incidence(faces_a, F, n) @ near) @ _incidence(faces_b, F, n).T).tocsr()
 
 
-def backtrack(vertices_at: Callable[[float], np.ndarray], F, V_source, s_max: float = 1.0, tol: float = 1 / 64,
-              as_written: Callable[[np.ndarray], np.ndarray] | None = None, coarse: int = 8) -> Backtrack:
-    """The strongest mesh on the line from the source to the result verified to add no self-intersections.
+def group_pairs(pairs, F, near: sp.csr_matrix | None = None) -> tuple[np.ndarray, int]:
+    """The intersections of a mesh: its crossing pairs grouped into connected sets.
 
-    The mesh at ``s_max`` is checked first; if it adds no intersecting pair (``new_pairs``) it is
-    the answer and nothing is searched. Otherwise, because intersections need not grow with s (a
-    part can pass through another and out again), the search first steps down from ``s_max`` in
-    ``coarse`` equal steps to the first mesh that adds none, then bisects between it and the step
-    above (which adds some), keeping the lower end a mesh *checked* to add none and the upper end
-    one checked to add some, until they are at most ``tol·s_max`` apart. It returns the lower end.
-
-    Guarantee: the mesh at the returned ``s`` was checked and adds no intersecting pair, and the
-    mesh at ``s_dirty``, at most ``tol·s_max`` further along, adds some. A clean stretch narrower
-    than ``s_max/coarse`` above the returned s can be missed; a dirty one is never returned into.
-    Cost: 1 check when the result is clean, at most ``coarse`` + log2(1/(coarse·tol)) + 1 otherwise
-    (12 with the defaults).
+    Two pairs are in one intersection when a face of one and a face of the other are the same,
+    share a vertex or lie within one ring (a vertex of one is an edge away from a vertex of the
+    other), or through a chain of such pairs: the pairs along one crossing curve, or a part pushed
+    through a patch of faces, make one intersection.
 
     Parameters
     ----------
-    vertices_at : callable s -> (n,3) float array
-        The mesh at strength s, in the same vertex order for every s (e.g. ``lambda s: V_source +
-        s * (V - V_source)``, or ``apply``'s Poisson solve at strength s).
+    pairs : (k,2) int array, face pairs as ``intersecting_pairs`` returns them
     F : (m,3) int array
-    V_source : (n,3) float array
-        The source (strength 0); its own intersecting pairs are not new.
-    s_max : float > 0
-        The strength asked for: 1 for ``deform``'s result, S for ``apply --strength S``.
-    tol : float in (0, 1]
-        How close, as a fraction of ``s_max``, the returned s is to a checked dirty strength (1/64:
-        the search stops within 1/64 of the way from the source to the result).
-    as_written : callable (n,3) -> (n,3), optional
-        Maps a mesh into the coordinates its file will hold (for a run: the unit frame to the
-        input's frame, then ``obj_written``), so the check runs on exactly what is written. Applied
-        to the source too. Must keep the vertex order (F indexes its output).
-    coarse : int >= 1
-        Steps of the downward scan before the bisection.
+    near : optional ``_near(F)``, when the caller has it
 
     Returns
     -------
-    Backtrack
-
-    Examples
-    --------
-    >>> found = backtrack(lambda s: V0 + s * (V1 - V0), F, V0)    # doctest: +SKIP
-    >>> V_write = V0 + found.s * (V1 - V0)                           # doctest: +SKIP
+    labels : (k,) int64 array, the intersection of each pair, numbered 0.. in order of first pair
+    count : int, the number of intersections
     """
-    s_max, tol, coarse = float(s_max), float(tol), int(coarse)
-    if not (np.isfinite(s_max) and s_max > 0):
-        raise ValueError(f"s_max={s_max}: the strength to check must be a finite number > 0")
-    if not 0 < tol <= 1:
-        raise ValueError(f"tol={tol}: give a fraction of s_max in (0, 1], e.g. 1/64")
-    if coarse < 1:
-        raise ValueError(f"coarse={coarse}: give at least 1 step")
-    F = np.ascontiguousarray(F, dtype=np.int64)
-    written = as_written if as_written is not None else (lambda V: np.asarray(V, dtype=np.float64))
-    V0 = np.asarray(written(np.asarray(V_source, dtype=np.float64)), dtype=np.float64)
-    source = intersecting_pairs(V0, F)
-    checked: list[tuple[float, int]] = []
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    if len(pairs) == 0:
+        return np.zeros(0, dtype=np.int64), 0
+    faces, inverse = np.unique(pairs, return_inverse=True)
+    inverse = inverse.reshape(-1, 2)
+    k = len(faces)
+    crossing = sp.csr_matrix((np.ones(len(pairs), bool), (inverse[:, 0], inverse[:, 1])), shape=(k, k))
+    graph = linked_faces(faces, faces, F, near) + crossing
+    _, face_label = connected_components(graph, directed=False)
+    first = face_label[inverse[:, 0]]
+    _, order = np.unique(first, return_index=True)  # number the intersections in order of first pair
+    renumber = np.empty(face_label.max() + 1, dtype=np.int64)
+    renumber[first[np.sort(order)]] = np.arange(len(order))
+    return renumber[first], int(len(order))
 
-    def pairs_at(s: float) -> np.ndarray:
-        V = np.asarray(written(np.asarray(vertices_at(s), dtype=np.float64)), dtype=np.float64)
-        if V.shape != V0.shape:
-            raise ValueError(f"vertices_at({s}) has shape {V.shape}, the source {V0.shape}")
-        found = pairs_not_in(intersecting_pairs(V, F), source)
-        checked.append((s, int(len(found))))
-        return found
 
-    before = pairs_at(s_max)
-    if len(before) == 0:
-        return Backtrack(s_max, s_max, None, 0, 0, before, int(len(source)), checked, True)
+@dataclass(frozen=True)
+class Intersections:
+    """The intersections of a deformed mesh, each marked new or the source's own (moved).
 
-    # scan down: the first clean step below the dirty top; s = 0 is the source unless shown otherwise
-    step = s_max / coarse
-    lo, hi = 0.0, s_max
-    for k in range(coarse - 1, 0, -1):
-        s = step * k
-        if len(pairs_at(s)) == 0:
-            lo = s
-            break
-        hi = s
-    if lo == 0.0:
-        V_at0 = np.asarray(written(np.asarray(vertices_at(0.0), dtype=np.float64)), dtype=np.float64)
-        if not np.array_equal(V_at0, V0) and len(pairs_at(0.0)):
-            raise ValueError("vertices_at(0) is not the source and adds intersections to it")
-    while hi - lo > tol * s_max:
-        mid = 0.5 * (lo + hi)
-        if len(pairs_at(mid)) == 0:
-            lo = mid
-        else:
-            hi = mid
-    return Backtrack(lo, s_max, hi, int(len(before)), 0, before, int(len(source)), checked, False)
+    Attributes
+    ----------
+    pairs : (k,2) int64 array, every crossing face pair (i < j), as ``intersecting_pairs``
+    labels : (k,) int64 array, the intersection of each pair (``group_pairs``)
+    new : (g,) bool array, per intersection: True when it touches none of the source's
+        intersecting faces (within one ring), False when it is one of the source's moved, grown or
+        shrunk
+    source_pairs : (j,2) int64 array, the source's own crossing pairs
+    """
+
+    pairs: np.ndarray
+    labels: np.ndarray
+    new: np.ndarray
+    source_pairs: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(len(self.new))
+
+    @property
+    def new_count(self) -> int:
+        return int(self.new.sum())
+
+    def new_pairs(self) -> np.ndarray:
+        """(k',2) the pairs of the new intersections (all pairs for a source without any)."""
+        return self.pairs[self.new[self.labels]] if len(self.pairs) else self.pairs
+
+    def group(self, g: int) -> np.ndarray:
+        """(k_g,2) the pairs of intersection g."""
+        return self.pairs[self.labels == g]
+
+    def faces(self, g: int) -> np.ndarray:
+        """The faces of intersection g, sorted."""
+        return np.unique(self.group(g))
+
+    def new_groups(self) -> list[int]:
+        return [int(g) for g in np.flatnonzero(self.new)]
+
+    def summary(self, V=None, F=None, listed: int = 10) -> dict:
+        """JSON-ready counts: new intersections (count, pairs, faces) and the source's moved ones;
+        with the mesh (V (n,3), F (m,3)) also where the first ``listed`` new ones are (the centroid
+        of their faces' corners), largest first."""
+        new = self.new_pairs()
+        moved = self.pairs[~self.new[self.labels]] if len(self.pairs) else self.pairs
+        out = {"count": self.new_count, "pairs": int(len(new)),
+               "faces": int(len(np.unique(new))) if len(new) else 0,
+               "moved_source_intersections": int(self.count - self.new_count), "moved_pairs": int(len(moved))}
+        if V is not None:
+            groups = sorted(self.new_groups(), key=lambda g: -len(self.group(g)))[:listed]
+            out["where"] = [{"pairs": int(len(self.group(g))), "faces": int(len(self.faces(g))),
+                             "at": [round(float(x), 6) for x in np.asarray(V)[np.asarray(F)[self.faces(g)]]
+                                    .reshape(-1, 3).mean(axis=0)]} for g in groups]
+        return out
+
+
+def find_intersections(V, F, source_pairs, near: sp.csr_matrix | None = None) -> Intersections:
+    """The intersections of (V, F), each new or the source's own.
+
+    An intersection is new when none of its faces is, shares a vertex with, or lies within one
+    ring of a face that crosses in the source. A source without self-intersections makes every
+    pair new (the strict rule: exactly ``intersecting_pairs(V, F)``).
+
+    Parameters
+    ----------
+    V : (n,3) float array, the deformed mesh
+    F : (m,3) int array
+    source_pairs : (j,2) int array, ``intersecting_pairs`` of the source (same F)
+    near : optional ``_near(F)``
+
+    Returns
+    -------
+    Intersections
+    """
+    F = np.asarray(F, dtype=np.int64)
+    source_pairs = np.asarray(source_pairs, dtype=np.int64).reshape(-1, 2)
+    pairs = intersecting_pairs(V, F)
+    if len(pairs) and near is None:
+        near = _near(F, len(V))
+    labels, count = group_pairs(pairs, F, near)
+    new = np.ones(count, dtype=bool)
+    if count and len(source_pairs):
+        faces = np.unique(pairs)
+        touching = np.asarray(linked_faces(faces, np.unique(source_pairs), F, near).sum(axis=1)).ravel() > 0
+        touched = np.zeros(F.shape[0], dtype=bool)
+        touched[faces[touching]] = True
+        np.logical_and.at(new, labels, ~touched[pairs].any(axis=1))
+    return Intersections(pairs, labels, new, source_pairs)

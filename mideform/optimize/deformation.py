@@ -65,7 +65,8 @@ def _batch(images, size: int) -> torch.Tensor:
 @dataclass
 class StepResult:
     """One iteration: losses (floats), seconds per stage, whether the step was rolled back, and
-    the vertices (n,3) the losses were computed on (before this iteration's update)."""
+    the vertices (n,3) the losses were computed on, with the parameter they were solved from
+    (before this iteration's update)."""
 
     iteration: int
     losses: dict
@@ -74,6 +75,7 @@ class StepResult:
     lr: float = 0.0
     vertices: torch.Tensor | None = None
     similarities: list | None = None  # per target: mean cosine of the views to it
+    parameter: torch.Tensor | None = None  # the parameter ``vertices`` was solved from (before the update)
 
 
 class _Timer:
@@ -296,7 +298,7 @@ class Deformation:
                 param.copy_(saved[0])
             self.optimizer.load_state_dict(saved[1])
             return self._reject(t, values, timer, "gradient" if not grad_ok else "parameters", Vd)
-        return StepResult(t, values, dict(timer.times), False, self.lr_at(t), Vd, similarities)
+        return StepResult(t, values, dict(timer.times), False, self.lr_at(t), Vd, similarities, saved[0])
 
     def _reject(self, t, values, timer, what, V=None) -> StepResult:
         """A non-finite step: nothing is applied, the step size is halved."""

@@ -3,7 +3,9 @@
 Both have the same interface: ``parameter`` (the leaf tensor Adam updates), ``vertices()``
 (n,3), differentiable in it, ``jacobians(V)`` (k,3,3) of the k free faces for the identity
 regulariser, ``source_jacobians`` J₀ = G V₀ (m,3,3), and ``vertices_at(parameter, s)``, the
-mesh at strength s (0: the source, 1: the parameter's own). Both honour the run's
+mesh at strength s (0: the source, 1: the parameter's own), where s is one number or one per
+element of ``strength_domain`` (per face for Jacobians, per vertex for offsets: how
+``geometry.backoff`` moves a result back only where it crosses itself). Both honour the run's
 ``Constraints``: fixed vertices stay where they are and displacements stay mirror-symmetric.
 """
 from __future__ import annotations
@@ -25,6 +27,8 @@ class JacobianField:
     parameter starts at J₀, so the first solve returns the source vertices.
     """
 
+    strength_domain = "faces"
+
     def __init__(self, solver: PoissonSolver, V0: torch.Tensor, constraints: Constraints | None = None):
         self.solver, self.V0 = solver, V0
         self.constraints = constraints or Constraints.none(solver.n_verts, solver.n_faces)
@@ -44,16 +48,20 @@ class JacobianField:
         """The Jacobians of the free faces, (k,3,3) (V is not needed)."""
         return self.parameter if self._free is None else self.parameter[self._free]
 
-    def vertices_at(self, parameter: torch.Tensor, strength: float) -> np.ndarray:
-        """(n,3) float64: the mesh solved from J₀ + s·(J − J₀), J = parameter (m,3,3)."""
+    def vertices_at(self, parameter: torch.Tensor, strength) -> np.ndarray:
+        """(n,3) float64: the mesh solved from J₀ + s_f·(J − J₀), J = parameter (m,3,3); strength is
+        one number or (m,) per face."""
         J0 = self.solver.J0
-        V = self.solver.forward_numpy(J0 + strength * (parameter.detach().double().cpu().numpy() - J0))
+        s = _per_element(strength, J0.shape[0], "face")[..., None, None]
+        V = self.solver.forward_numpy(J0 + s * (parameter.detach().double().cpu().numpy() - J0))
         V0 = self.solver.V0
         return V0 + self.constraints.symmetric(torch.from_numpy(V - V0)).numpy()
 
 
 class VertexOffsets:
     """The paper's ablation: an offset per vertex, V = V₀ + D; J = G V for the regulariser."""
+
+    strength_domain = "vertices"
 
     def __init__(self, solver: PoissonSolver, V0: torch.Tensor, constraints: Constraints | None = None):
         self.V0 = V0
@@ -76,10 +84,10 @@ class VertexOffsets:
         J = unstack(torch.sparse.mm(self._G, V), self.n_faces)
         return J if self._free is None else J[self._free]
 
-    def vertices_at(self, parameter: torch.Tensor, strength: float) -> np.ndarray:
-        """(n,3) float64: V₀ + s·D, D = parameter (n,3)."""
-        D = self._offsets(parameter.detach().double())
-        return (self.V0.double() + strength * D).cpu().numpy()
+    def vertices_at(self, parameter: torch.Tensor, strength) -> np.ndarray:
+        """(n,3) float64: V₀ + s_v·D, D = parameter (n,3); strength is one number or (n,) per vertex."""
+        D = self._offsets(parameter.detach().double()).cpu().numpy()
+        return self.V0.double().cpu().numpy() + _per_element(strength, D.shape[0], "vertex")[..., None] * D
 
 
 PARAMETERIZATIONS = {"jacobians": JacobianField, "vertices": VertexOffsets}
@@ -97,6 +105,14 @@ def make_parameterization(kind: str, V0, F, constraints: Constraints | None = No
     fixed = None if constraints is None else constraints.fixed
     solver = PoissonSolver(V0, F, fixed=fixed, device=device)
     return PARAMETERIZATIONS[kind](solver, torch.tensor(np.asarray(V0), dtype=torch.float32, device=device), constraints)
+
+
+def _per_element(strength, count: int, what: str) -> np.ndarray:
+    """A strength as a float64 array: a 0-d one for a number, else (count,)."""
+    s = np.asarray(strength, dtype=np.float64)
+    if s.ndim and s.shape != (count,):
+        raise ValueError(f"strength has shape {s.shape}; give one number or one per {what} ({count},)")
+    return s
 
 
 def _free_faces(constraints: Constraints, device) -> torch.Tensor | None:

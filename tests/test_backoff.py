@@ -1,0 +1,144 @@
+"""Moving a result back only where it adds self-intersections, on hand-made meshes: cubes that
+already cross in the source (their crossing slides or grows), and cubes pushed into each other
+far from them."""
+import numpy as np
+import pytest
+import torch
+
+from mideform.cli import main
+from mideform.geometry import normalize
+from mideform.geometry.backoff import back_off, site_weights, strength_field
+from mideform.geometry.intersections import find_intersections, group_pairs, intersecting_pairs, new_pairs
+from mideform.geometry.jacobians import jacobians
+from mideform.geometry.shapes import cube
+from mideform.io import load_mesh, write_obj
+from mideform.optimize.parameterization import make_parameterization
+
+CUBE_V, CUBE_F = cube(2, size=1.0)  # each face a 4×4 grid: 98 vertices, 192 faces
+N = len(CUBE_V)
+
+
+BAR = CUBE_V * [4, 1, 1]  # a 4×1×1 bar
+
+
+def scene(slide=0.0, push=0.0, deeper=0.0):
+    """Cubes A and B of side 1 cross in the source (A 0.3 into B); 4 away, the bar C ends 0.5
+    before cube D. ``slide`` / ``deeper`` move A along x (its crossing slides / grows), ``push``
+    moves C towards D (it enters D from 0.5 on)."""
+    parts = [CUBE_V + [-0.35 + slide + deeper, 0.1, 0.1], CUBE_V + [0.35, 0, 0],
+             BAR + [-2.25 + push, 0, 4], CUBE_V + [0.75, 0.1, 4.1]]
+    return np.vstack(parts), np.vstack([CUBE_F + k * N for k in range(4)])
+
+
+def line(V0, V1):
+    return lambda t: V0 + np.reshape(t, (-1, 1)) * (V1 - V0)
+
+
+def faces_of(part):
+    return np.arange(part * len(CUBE_F), (part + 1) * len(CUBE_F))
+
+
+def test_pairs_along_one_crossing_are_one_intersection():
+    V0, F = scene()
+    labels, count = group_pairs(intersecting_pairs(V0, F), F)
+    assert count == 1 and len(labels) > 20  # A's face through B's, dozens of pairs, one curve
+    V1, _ = scene(push=0.8)
+    found = find_intersections(V1, F, intersecting_pairs(V0, F))
+    assert found.count == 2 and found.new_count == 1  # A–B (the source's) and C–D (new)
+    assert set(np.unique(found.new_pairs()) // len(CUBE_F)) == {2, 3}
+
+
+def test_a_crossing_that_slides_is_not_moved_back():
+    V0, F = scene()
+    V1, _ = scene(slide=0.05)
+    assert len(new_pairs(V0, V1, F)) > 0  # as sets of face pairs it looks new: the curve slid
+    found = back_off(line(V0, V1), F, V0, "vertices")
+    assert found.mode == "clean" and found.s == 1.0 and found.kept == 1.0 and found.full == 1.0
+    np.testing.assert_array_equal(found.V, V1)
+    assert found.summary()["new_intersections"]["moved_source_intersections"] == 1
+
+
+def test_a_crossing_that_grows_from_the_sources_is_the_sources():
+    V0, F = scene()
+    V1, _ = scene(deeper=0.3)  # A 0.6 into B
+    assert len(intersecting_pairs(V1, F)) > len(intersecting_pairs(V0, F))
+    found = back_off(line(V0, V1), F, V0, "vertices")
+    assert found.mode == "clean" and found.before.new_count == 0 and found.before.count == 1
+    assert found.summary()["new_intersections"]["moved_source_intersections"] == 1
+
+
+def test_a_new_crossing_far_away_is_moved_back_there_and_only_there():
+    V0, F = scene()
+    V1, _ = scene(slide=0.05, push=0.8)  # A slides in B; C goes 0.3 into D
+    found = back_off(line(V0, V1), F, V0, "vertices")
+    assert found.mode == "local" and found.before.new_count == 1
+    # clean as written, and a little further along the contact it would not be
+    assert find_intersections(found.V, F, intersecting_pairs(V0, F)).new_count == 0
+    s_v = found.strength
+    assert np.all(s_v[: 2 * N] == 1.0)  # A and B, far from the new crossing: full strength, as made
+    np.testing.assert_array_equal(found.V[: 2 * N], V1[: 2 * N])
+    s_C = s_v[2 * N: 3 * N]
+    near = BAR[:, 0] > 1.99  # C's face towards D: held back before it touches (at 0.5 of 0.8)
+    assert 0.5 / 0.8 - 8 / 64 <= s_C[near].min() < 0.5 / 0.8
+    far = BAR[:, 0] < -1.99  # C's far end, 4 from the contact: full strength
+    assert np.all(s_C[far] == 1.0)
+    assert 0 < found.full < 1 and 0.5 < found.kept < 1
+    assert found.s == pytest.approx(s_v.min()) and found.s_dirty > found.s
+
+
+def test_strength_field_is_one_away_from_the_sites_and_sigma_at_them():
+    V0, F = scene()
+    seeds = [np.arange(2 * N, 2 * N + 5)]
+    W = site_weights(V0, F, seeds, radius=0.3)
+    assert W.shape == (1, len(V0)) and np.all(W[0, seeds[0]] == 1.0) and np.all(W[0, : 2 * N] == 0.0)
+    s = strength_field(W, [0.25], F, "vertices", s_max=2.0)
+    assert np.all(s[seeds[0]] == 0.5) and np.all(s[: 2 * N] == 2.0) and np.all((0.5 <= s) & (s <= 2.0))
+    s_f = strength_field(W, [0.25], F, "faces", s_max=2.0)
+    assert s_f.shape == (len(F),) and np.all(s_f[faces_of(0)] == 2.0)
+
+
+def bumped(V, F):
+    """The scene with C's end towards D bulging 0.8 into the gap at its centre (a Jacobian
+    edit: a shape change, not a translation)."""
+    V = V.copy()
+    C = slice(2 * N, 3 * N)
+    P = V[C] - [-2.25, 0, 4]
+    bulge = np.clip(1 - 4 * (P[:, 1] ** 2 + P[:, 2] ** 2), 0, None) * (P[:, 0] > 1.99)
+    V[C, 0] += 0.8 * bulge
+    return V
+
+
+def test_jacobians_are_lowered_per_face_and_solved_again():
+    V0, F = scene()
+    field = make_parameterization("jacobians", V0, F)
+    J = torch.from_numpy(jacobians(field.solver.G, bumped(V0, F)))
+    raw = field.vertices_at(J, 1.0)
+    assert find_intersections(raw, F, intersecting_pairs(V0, F)).new_count == 1  # the bulge enters D
+    found = back_off(lambda s: field.vertices_at(J, s), F, V0, "faces")
+    assert found.mode == "local"
+    assert find_intersections(found.V, F, intersecting_pairs(V0, F)).new_count == 0
+    s_f = found.strength
+    assert np.all(s_f[np.r_[faces_of(0), faces_of(1)]] == 1.0)  # A and B keep their faces at full strength
+    assert s_f[faces_of(2)].min() < 1.0 and 0 < found.full < 1
+
+
+def test_apply_uses_the_same_rule(tmp_path, capsys):
+    V0, F = scene()
+    path = tmp_path / "cubes.obj"
+    write_obj(path, V0, F)
+    assert main(["deform", str(path), "--prompt", "a cube", "--preset", "tiny", "--iters", "1", "--res", "16",
+                 "--views", "2", "--param", "vertices", "--out", str(tmp_path / "run"), "--no-images", "--quiet"]) == 0
+    ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    V1, _ = scene(slide=0.05, push=0.8)
+    V_unit, transform = normalize(load_mesh(path).V)  # the offsets are in the unit frame
+    ckpt["state"]["param"] = torch.from_numpy(transform.apply(V1) - V_unit).float()
+    torch.save(ckpt, tmp_path / "run" / "checkpoint.pt")
+    capsys.readouterr()
+    assert main(["apply", str(tmp_path / "run"), "--strength", "1", "--out", str(tmp_path / "s.obj"),
+                 "--no-images"]) == 0
+    out = capsys.readouterr().out
+    assert "moved back locally" in out
+    written = load_mesh(tmp_path / "s.obj").V_file
+    assert find_intersections(written, F, intersecting_pairs(V0, F)).new_count == 0
+    np.testing.assert_allclose(written[: 2 * N], V1[: 2 * N], atol=1e-6)  # A slid as made; B as it was
+    assert np.abs(written[2 * N: 3 * N] - V1[2 * N: 3 * N]).max() > 0.1  # C held back where it enters D
