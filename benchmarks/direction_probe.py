@@ -26,8 +26,8 @@ straight deformations. ``--noise c``: random smooth deformations (``smooth_noise
 sums of low-frequency sines) each scaled to the identity cost c, one row the mean of ``--noise-draws`` of them
 and one their highest score: a change that no caption names, so that a model whose directional
 column is well above 0 here has a text change that any change satisfies, and its runs need not make
-the attribute (trial T's "a twisted chair" scored random changes as much as a 45° twist,
-``objects_directions.md`` stage 18). ``--attributes``: the prompts' attributes (default tall, flat, twisted).
+the attribute (trial T's "a twisted chair" scored random changes as much as a 45° twist, in the
+bundled model's trial notes, in the repository history before 0.2.0). ``--attributes``: the prompts' attributes (default tall, flat, twisted).
 The second column is what the run's identity regulariser charges for each mesh: α·(mean (J − I)² of
 the deformed mesh's Jacobians G·V, less the source's), α the demo preset's, G the source's
 gradient operator (the least a run's Jacobians can cost to make that mesh, near enough). A run buys the

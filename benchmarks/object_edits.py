@@ -3,8 +3,7 @@
     python benchmarks/object_edits.py [--seeds 0 1 2] [--views 12] [--w-clip 1] [--meshes ../shared/meshes] [--only vase1 chair1:twisted …] [--out out/object_edits]
 
 ``--preset demo`` (200 iterations) with ``--views 12`` (twice the demo's 6: with 6 a run's
-gradient is noisy enough that one seed of "a flat vase" flattens the vase and the next does not,
-``benchmarks/results/objects_directions.md`` stage 14) from the base prompt "a/an X" to "a tall X", "a flat X",
+gradient is noisy enough that one seed of "a flat vase" flattens the vase and the next does not) from the base prompt "a/an X" to "a tall X", "a flat X",
 "a twisted X", on reference meshes of ``../shared/meshes`` (test data only; their licences are not
 all known, and none of them is trained on):
 - vase1 ("a vase") and chair1 ("a chair"): categories the bundled model knows, meshes it never saw;
@@ -102,7 +101,7 @@ def edits_table(results: dict) -> str:
     for name, noun, attr in results["edits"]:
         rs = sorted((r for r in rows if r["mesh"] == name and r["prompt"] == f"a {attr} {noun}"), key=lambda r: r["seed"])
         if attr == "twisted":
-            vals, unit, goal = [r["twist_deg"] for r in rs], "°", f"≥ {TWIST_GOAL:.0f}°"
+            vals, goal = [r["twist_deg"] for r in rs], f"≥ {TWIST_GOAL:.0f}°"
             met = sum(v >= TWIST_GOAL for v in vals)
             cells = [f"{v:.1f}°" for v in vals]
             summary = f"{np.mean(vals):.1f}° ({min(vals):.1f} – {max(vals):.1f})"

@@ -43,7 +43,7 @@ from mideform.evaluate.metrics import (aspect_ratio, chamfer_to_cube, geometry_i
                                        self_intersections)
 from mideform.geometry.shapes import icosphere
 from mideform.io import load_mesh
-from mideform.outputs import write_json
+from mideform.run.outputs import write_json
 from mideform.run import deform
 
 SOURCE = icosphere(3)
@@ -181,13 +181,21 @@ def _flag(key: str, value) -> str:
 
 
 def _written_at(row: dict) -> str:
-    """Where on the line from the source the runs' results were written: "1" where every run's
-    result added no self-intersection, else each moved run's s and the new pairs it had."""
+    """How the runs' results were written: "1" where every run's result added no self-intersection,
+    else per moved run its lowest strength, and for a local move the share of faces kept at full
+    strength and the edit kept (a results file from before local moves has only s and the pairs)."""
     moved = [(r["seed"], r["intersections"]) for r in row["runs"]
              if r.get("intersections") and r["intersections"]["s"] < 1.0]
     if not any(r.get("intersections") for r in row["runs"]):
         return "–"
-    return "1" if not moved else ", ".join(f"seed {s}: {i['s']:.3f} ({i['new_pairs_before']} pairs)" for s, i in moved)
+
+    def one(seed, i):
+        if i.get("mode") == "local":
+            return (f"seed {seed}: local, {100 * i['full_strength_share']:.0f} % of faces at 1, kept "
+                    f"{i['kept']:.2f} (lowest {i['s']:.3f})")
+        return f"seed {seed}: {i['s']:.3f} ({i['new_pairs_before']} pairs)"
+
+    return "1" if not moved else ", ".join(one(s, i) for s, i in moved)
 
 
 def quality_table(results: dict) -> str:

@@ -7,7 +7,7 @@
 
 ``deform`` mirrors ``mideform deform`` (see ``mideform.run.deform`` for its arguments: every
 option, regions, anchors, several prompts and pictures included); ``apply`` mirrors
-``mideform apply`` (``mideform.replay.apply_run``).
+``mideform apply`` (``mideform.run.apply_run``).
 """
 __version__ = "0.2.0"
 __all__ = ["deform", "apply", "__version__"]
@@ -20,7 +20,7 @@ def __getattr__(name: str):
 
         return deform
     if name == "apply":
-        from .replay import apply_run
+        from .run import apply_run
 
         return apply_run
     raise AttributeError(f"module 'mideform' has no attribute {name!r}")

@@ -13,14 +13,15 @@ import signal
 import sys
 from pathlib import Path
 
-from .config import PRESETS, ConfigError, add_config_flags, config_overrides
+from .config import PRESETS, ConfigError
+from .flags import add_config_flags, config_overrides
 
 __all__ = ["main", "parser"]
 
 
 def _user_errors():
     """Exception types whose message is meant for the user (imported lazily: they pull in heavy modules)."""
-    from .atomic import WriteError
+    from .io.atomic import WriteError
     from .evaluate.sweep import ManifestError
     from .io import MeshError
     from .guidance.encoders import EncoderError
@@ -33,6 +34,9 @@ def _user_errors():
 
     return (MeshError, ConfigError, EncoderError, SceneError, RunError, BackendError, ManifestError, WriteError,
             SelectionError, SymmetryError, TargetError)
+
+
+DEMO_PROMPT = "a tall sphere"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -49,10 +53,7 @@ def _preset_flag(parser, default="cpu") -> None:
 
 
 def _up_flag(parser) -> None:
-    from .config import DeformConfig
-
-    choices = DeformConfig.__dataclass_fields__["up"].metadata["choices"]
-    parser.add_argument("--up", default="+y", choices=choices, help="the mesh's up axis (default: +y)")
+    add_config_flags(parser, only=("up",), defaults={"up": "+y"})
 
 
 def parser() -> argparse.ArgumentParser:
@@ -65,11 +66,9 @@ def parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("render", help="PNG previews of a mesh from fixed views")
     s.add_argument("mesh")
-    s.add_argument("--scene", help="Mitsuba scene XML (default scenes/default.xml)")
-    s.add_argument("--views", type=int, help="N views evenly spaced in azimuth (default: front, side, back, top)")
-    s.add_argument("--res", type=int, default=256)
-    s.add_argument("--spp", type=int, default=16)
-    _up_flag(s)
+    s.add_argument("--views", type=int, help="not deform's random views: N previews evenly spaced in azimuth "
+                                             "(default: front, side, back, top)")
+    add_config_flags(s, only=("scene", "res", "spp", "up"), defaults={"res": 256, "spp": 16, "up": "+y"})
     s.add_argument("--out", required=True)
 
     s = sub.add_parser("deform", help="deform a mesh towards a text prompt")
@@ -89,9 +88,8 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="mesh file to write: .obj, or .glb/.gltf for a glTF input (several "
                                                 "strengths: <stem>_s<S><suffix> beside it)")
     s.add_argument("--no-images", action="store_true", help="no strip picture")
-    s.add_argument("--allow-intersections", action="store_true",
-                   help="write each strength as asked, even where it intersects itself and the source does not "
-                        "(else it is lowered until it does not)")
+    add_config_flags(s, only=("allow_intersections",), defaults={"allow_intersections": False},
+                     notes={"allow_intersections": "for each strength"})
 
     s = sub.add_parser("metrics", help="JSON: self-intersections, flipped/degenerate faces, distortion, Chamfer")
     s.add_argument("mesh")
@@ -124,15 +122,10 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--mesh", metavar="PATH",
                    help="deform this mesh file (OBJ/PLY/OFF/glTF/GLB) instead of a procedural shape, e.g. spot.obj "
                         "with --prompt 'a tall cow' --base-prompt 'a cow'")
-    s.add_argument("--up", default="+y", help="the --mesh's up axis (+y, +z, …)")
-    s.add_argument("--prompt", default="a tall sphere")
-    s.add_argument("--base-prompt", default="a sphere")
-    s.add_argument("--iters", type=int)
-    s.add_argument("--views", type=int, help="views an iteration (default: the demo preset's 6; 12 makes attribute "
-                                             "edits of a --mesh hold from seed to seed, in about twice the time)")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--deterministic", action="store_true", help="the same command writes the same result, byte for "
-                                                                "byte (slower)")
+    add_config_flags(s, only=("prompt", "base_prompt", "iters", "views", "seed", "up", "deterministic"),
+                     defaults={"prompt": DEMO_PROMPT, "base_prompt": "a sphere", "seed": 0, "up": "+y"},
+                     notes={"views": "12 makes attribute edits of a --mesh hold from seed to seed, in about twice "
+                                     "the time"})
     s.add_argument("--quiet", action="store_true")
     return p
 
@@ -183,8 +176,8 @@ def _dispatch(args) -> int:
         print(json.dumps({k: summary[k] for k in ("iterations_done", "wall_time_s", "final_losses", "outputs")}, indent=2))
         return 0
     if args.command == "apply":
-        from .outputs import backoff_note
-        from .replay import apply_run, parse_strengths
+        from .run.outputs import backoff_note
+        from .run import apply_run, parse_strengths
 
         result = apply_run(args.run_dir, parse_strengths(args.strength), args.out, images=not args.no_images,
                            allow_intersections=args.allow_intersections)
@@ -227,7 +220,7 @@ def _dispatch(args) -> int:
                 raise ConfigError(str(exc)) from None
         # --preset demo with the bundled encoder; a second call finds the finished run and only
         # rewrites its outputs (resume), so the demo can be run again into the same folder.
-        summary = deform(mesh, args.prompt, args.base_prompt, args.out, preset="demo", resume=True,
+        summary = deform(mesh, args.prompt or DEMO_PROMPT, args.base_prompt, args.out, preset="demo", resume=True,
                          progress=not args.quiet, iters=args.iters, views=args.views, seed=args.seed, up=args.up,
                          deterministic=args.deterministic or None)
         print(json.dumps(summary, indent=2))

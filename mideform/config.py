@@ -1,27 +1,27 @@
 """Run settings: one typed dataclass whose fields declare their own help, range and choices.
 
 Each ``DeformConfig`` field is declared once, with ``option(...)``. From that declaration come
-the ``deform`` command's flags and help text (``add_config_flags``), validation
-(``DeformConfig.validate``), the sweep manifest's text-to-value coercion (``parse_setting``) and
-the README's option table (``options_markdown``). Adding a setting is one ``option(...)`` line.
+validation (``DeformConfig.validate``), the sweep manifest's text-to-value coercion
+(``parse_setting``), every command's flags and help text (``mideform.flags``) and the docs'
+option table. Adding a setting is one ``option(...)`` line. The presets are ``mideform.presets``.
 
 Precedence, lowest first: the preset, a config file, explicit arguments.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import tomllib
 import types
 import typing
-from dataclasses import MISSING, asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
+from .presets import PRESET_USES, PRESETS
 from .render.cameras import REFERENCE_ELEV_BETA
 
-__all__ = ["DeformConfig", "PRESETS", "PRESET_USES", "presets_markdown", "resolve_config", "ConfigError", "option", "parse_setting",
-           "add_config_flags", "config_overrides", "options_markdown"]
+__all__ = ["DeformConfig", "PRESETS", "PRESET_USES", "resolve_config", "ConfigError", "option", "parse_setting",
+           "allowed_text", "value_ok"]
 
 
 class ConfigError(ValueError):
@@ -29,7 +29,7 @@ class ConfigError(ValueError):
 
 
 def option(default, help: str, *, low=None, high=None, low_open: bool = False, choices=None, flag: str | None = None,
-           nonzero_except: tuple = (), not_values: tuple = ()):
+           not_values: tuple = ()):
     """A ``DeformConfig`` field with its documentation and allowed values.
 
     low / high : inclusive bounds (``low_open``: low itself is not allowed); choices : the allowed
@@ -38,29 +38,6 @@ def option(default, help: str, *, low=None, high=None, low_open: bool = False, c
     """
     meta = dict(help=help, low=low, high=high, low_open=low_open, choices=choices, flag=flag, not_values=not_values)
     return field(default=default, metadata=meta)
-
-
-PRESET_USES = {  # what each preset is for (the presets table)
-    "cpu": "the default: a CPU, in minutes to an hour",
-    "paper": "the reference's settings and image formation (real CLIP; hours on a CPU)",
-    "demo": "the bundled encoder on a small mesh in minutes on 2 cores, offline",
-    "tiny": "tests and notebooks (seconds)",
-}
-
-PRESETS: dict[str, dict] = {
-    # CPU default: cheap enough for a laptop (see README for the per-iteration cost)
-    "cpu": {},
-    # the paper's reference settings (hours on a CPU)
-    "paper": dict(iters=2500, views=25, res=512, spp=8, alpha=0.5, aug_loc=True, light="cosine", tone="linear",
-                  background="screen", scene="reference", recentre=True, fov="reference", vc_stride=8, vc_views=0,
-                  vc_every=1, vc_max_vertices=0, snapshot_every=250, checkpoint_every=50),
-    # demo: the bundled encoder on a ~1k-face mesh in a few minutes on 2 cores (README's main job)
-    "demo": dict(encoder="bundled", cameras="framed", iters=200, views=6, res=128, spp=4, lr=0.02, lr_decay=0.5, vc_stride=8,
-                 vc_views=2, vc_every=2, beta=0.25, flip_views=0.5, snapshot_every=25, checkpoint_every=25),
-    # tiny: end-to-end checks and notebooks in CI (seconds)
-    "tiny": dict(iters=4, views=2, res=32, spp=2, vc_stride=8, vc_every=1, snapshot_every=2, checkpoint_every=2,
-                 encoder="tiny"),
-}
 
 
 @dataclass(frozen=True)
@@ -133,8 +110,8 @@ class DeformConfig:
     seed: int = option(0, "seed of the random views")
     deterministic: bool = option(False, "the same command on the same machine writes the same result, byte for byte "
                                         "(Mitsuba on one thread: slower)")
-    allow_intersections: bool = option(False, "keep a result that intersects itself where the source does not "
-                                              "(else it is moved back towards the source until it does not)")
+    allow_intersections: bool = option(False, "keep a result that adds self-intersections the source does not have "
+                                              "(else it is moved back around them)")
     device: str = option("auto", "where to render and run the encoder: cuda when torch and Mitsuba both have a CUDA "
                                  "device (auto), or cpu / cuda", choices=("auto", "cpu", "cuda"))
     precision: str = option("auto", "the encoder's arithmetic: bf16 on a CPU with native bfloat16, fp16 on CUDA (as the "
@@ -153,7 +130,7 @@ class DeformConfig:
                                  "projection matrix rounds it (36.9°, 53.1° or 90°)", choices=("uniform", "reference"))
     snapshot_every: int = option(50, "write a snapshot mesh every N iterations", low=1)
     checkpoint_every: int = option(25, "write a checkpoint every N iterations", low=1)
-    preset: str = option("cpu", "named settings under the others (the table in the README)", choices=tuple(PRESETS))
+    preset: str = option("cpu", "named settings under the others (the presets table of docs/options.md)", choices=tuple(PRESETS))
 
     def __post_init__(self):
         # list settings accept one value or a list (config files, the API): stored as tuples
@@ -327,79 +304,6 @@ def _parse_list(f, text: str) -> tuple:
         return tuple(float(t) for t in v.split(",") if t.strip())
     except ValueError:
         raise ConfigError(f"{f.name}={text!r}: must be {_allowed(f)}") from None
-
-
-# --- the command line -----------------------------------------------------------------------------
-def _flag(f) -> str:
-    return f.metadata["flag"] or "--" + f.name.replace("_", "-")
-
-
-def _shown(v) -> str:
-    """A setting's value as the tables write it: true/false, none, comma-separated tuples."""
-    if isinstance(v, tuple):
-        return ",".join(f"{x:g}" if isinstance(x, float) else str(x) for x in v) or "none"
-    return "none" if v is None else str(v).lower() if isinstance(v, bool) else str(v)
-
-
-def _defaults_text(f) -> str:
-    """'default: 400; paper: 2500, demo: 200, tiny: 4' — the real default and every preset's."""
-    parts = [f"default: {_shown(f.default)}"]
-    by_preset = [f"{p}: {_shown(vals[f.name])}" for p, vals in PRESETS.items() if f.name in vals]
-    return "; ".join(parts + ([", ".join(by_preset)] if by_preset else []))
-
-
-def add_config_flags(parser: argparse.ArgumentParser, *, skip=(), required=(), defaults=None) -> None:
-    """One flag per ``DeformConfig`` field (bools as --name / --no-name), help from the declaration.
-
-    Flags default to None, so that a value not given leaves the preset's and the config file's.
-    skip : fields without a flag; required : fields whose flag must be given; defaults : {field:
-    value} that this command uses instead of the declared default (shown in the help).
-    """
-    defaults = defaults or {}
-    for f in fields(DeformConfig):
-        if f.name in skip:
-            continue
-        m, kind = f.metadata, _kind(f)
-        shown = f"default here: {defaults[f.name]}" if f.name in defaults else _defaults_text(f)
-        help_text = f"{m['help']} ({shown})".replace("%", "%%")
-        kw = dict(dest=f.name, default=defaults.get(f.name), help=help_text)
-        if f.name in required:
-            kw.update(required=True, help=f"{m['help']} (required)")
-        if kind is bool:
-            parser.add_argument(_flag(f), action=argparse.BooleanOptionalAction, **kw)
-        elif kind is tuple and _element(f) is str:  # repeatable: --prompt a --prompt b
-            parser.add_argument(_flag(f), action="append", metavar=f.name.upper(), **kw)
-        elif kind is tuple:  # comma-separated numbers: --prompt-weights 1,2
-            parser.add_argument(_flag(f), type=lambda t, f=f: _parse_list(f, t), metavar="W1,W2,…", **kw)
-        else:
-            metavar = None if m["choices"] else f.name.upper()
-            parser.add_argument(_flag(f), type=kind, choices=m["choices"], metavar=metavar, **kw)
-
-
-def config_overrides(args: argparse.Namespace) -> dict:
-    """The settings given on the command line: {field: value} for every flag that was given
-    (``preset`` is not among them: it is ``resolve_config``'s own argument)."""
-    return {f.name: tuple(v) if isinstance(v, list) else v for f in fields(DeformConfig)
-            if f.name != "preset" and (v := getattr(args, f.name, None)) is not None}
-
-
-def presets_markdown() -> str:
-    """The presets table: what each is for and the settings it gives, beside the defaults."""
-    rows = ["| preset | for | settings (the others are the defaults) |", "|---|---|---|"]
-    for name, values in PRESETS.items():
-        given = ", ".join(f"`{k}={_shown(v)}`" for k, v in values.items()) or "the defaults"
-        rows.append(f"| `{name}` | {PRESET_USES[name]} | {given} |")
-    return "\n".join(rows) + "\n"
-
-
-def options_markdown() -> str:
-    """The README's option table: flag, meaning, default and presets, allowed values."""
-    rows = ["| flag | setting | default (presets) | allowed |", "|---|---|---|---|"]
-    for f in fields(DeformConfig):
-        flag = _flag(f) + (f" / --no-{f.name.replace('_', '-')}" if _kind(f) is bool else "")
-        allowed = "optional text" if _optional(f) and _kind(f) is str and not f.metadata["choices"] else _allowed(f)
-        rows.append(f"| `{flag}` | {f.metadata['help']} | {_defaults_text(f)} | {allowed} |")
-    return "\n".join(rows) + "\n"
 
 
 # --- presets and files ------------------------------------------------------------------------

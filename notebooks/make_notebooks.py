@@ -32,7 +32,7 @@ V, F = icosphere(2 if TINY else 3)
 (OUT / "quickstart").mkdir(parents=True, exist_ok=True)
 write_obj(OUT / "quickstart" / "sphere.obj", V, F)
 report = inspect_mesh(OUT / "quickstart" / "sphere.obj")
-print(json.dumps({k: report[k] for k in ("vertices", "faces", "components", "poisson_round_trip_error")}))'''),
+print(json.dumps({k: report[k] for k in ("vertices", "faces", "components", "poisson_stretch_error")}))'''),
     ("md", "## Preview\nFront, side, back and top: check the orientation before a long run."),
     ("code", '''from IPython.display import Image, display
 paths = render_previews(OUT / "quickstart" / "sphere.obj", OUT / "quickstart" / "preview", res=48 if TINY else 256, spp=2 if TINY else 16)

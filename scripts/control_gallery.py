@@ -21,14 +21,13 @@ from scipy.spatial import cKDTree
 
 from mideform import __version__
 from mideform.evaluate.metrics import aspect_ratio, chamfer_to_cube
-from mideform.figures import color_renderer, side_by_side
+from mideform.run.figures import color_renderer, side_by_side
 from mideform.io import load_mesh, write_obj
 from mideform.geometry.shapes import cube, icosphere
 from mideform.render.cameras import Camera, framing_distance, with_key_light
 from mideform.render.previews import preview_images, save_png
 from mideform.render.renderer import Renderer
-from mideform.replay import apply_run
-from mideform.run import deform
+from mideform.run import apply_run, deform
 
 
 def asymmetry(V, axis=0):

@@ -9,7 +9,8 @@ A generated table sits between two markers,
 and NAME says where it comes from: the settings declared in ``mideform/config.py`` (``options``,
 ``presets``), the bundled model's ``mideform/weights/bundled.json`` (``retrieval``) or a result file
 in ``benchmarks/results/`` that a benchmark wrote (``quality``, ``object_edits``, ``scaling``,
-``bridge``, ``paper_cost``, ``delta_softening``, ``reference_images``, ``determinism``). Running a
+``bridge``, ``paper_cost``, ``delta_softening``, ``reference_images``, ``determinism``,
+``self_intersecting``). Running a
 benchmark again and then this script updates the docs; ``tests/test_docs.py`` fails while a table is
 out of date. ``--check`` only reports the stale ones (exit 1).
 """
@@ -43,15 +44,24 @@ def _row(cells) -> str:
 
 
 def options() -> str:
-    from mideform.config import options_markdown
+    """The option table: flag, meaning, default and presets, allowed values (``mideform.flags``)."""
+    from mideform.flags import option_rows
 
-    return options_markdown()
+    rows = ["| flag | setting | default (presets) | allowed |", "|---|---|---|---|"]
+    rows += [f"| `{r['flag']}` | {r['help']} | {r['defaults']} | {r['allowed']} |" for r in option_rows()]
+    return "\n".join(rows) + "\n"
 
 
 def presets() -> str:
-    from mideform.config import presets_markdown
+    """The presets table: what each is for and the settings it gives, beside the defaults."""
+    from mideform.flags import shown
+    from mideform.presets import PRESET_USES, PRESETS
 
-    return presets_markdown()
+    rows = ["| preset | for | settings (the others are the defaults) |", "|---|---|---|"]
+    for name, values in PRESETS.items():
+        given = ", ".join(f"`{k}={shown(v)}`" for k, v in values.items()) or "the defaults"
+        rows.append(f"| `{name}` | {PRESET_USES[name]} | {given} |")
+    return "\n".join(rows) + "\n"
 
 
 RETRIEVAL_SETS = (  # (key in bundled.json's scores, what the set is)
@@ -213,8 +223,24 @@ def determinism() -> str:
     return "\n".join(lines) + f"\n\nMade by `{r['command'].strip()}`.\n"
 
 
+def self_intersecting() -> str:
+    r = _json("self_intersecting.json")
+    measures = {"tall": "height/width ×", "region": "largest move in the region, of the diagonal"}
+    lines = [_row(["mesh", "run", "seed", "source intersections (pairs)", "new pairs as a set", "new intersections",
+                   "written", "lowest strength", "faces at full strength", "edit kept", "measure", "raw", "written"]),
+             "|---|---|---:|---:|---:|---:|---|---:|---:|---:|---|---:|---:|"]
+    for run in r["runs"]:
+        lines.append(_row([run["mesh"].replace("_", " "), run["kind"], run["seed"],
+                           f"{run['source_intersections']} ({run['source_pairs']})", run["new_pairs_set_difference"],
+                           run["new_intersections"], run["mode"], f"{run['s']:.3f}",
+                           f"{100 * run['full_strength_share']:.0f} %", f"{run['kept']:.2f}", measures[run["kind"]],
+                           f"{run['measure_raw']:.3f}", f"{run['measure_written']:.3f}"]))
+    return "\n".join(lines) + f"\n\nMade by `{r['command'].strip()}` (mideform {r['mideform_version']}).\n"
+
+
 GENERATORS = {f.__name__: f for f in (options, presets, retrieval, quality, object_edits, scaling, bridge, paper_cost,
-                                      delta_softening, reference_images, determinism, control, poisson)}
+                                      delta_softening, reference_images, determinism, control, poisson,
+                                      self_intersecting)}
 
 
 def updated(text: str) -> str:

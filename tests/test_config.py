@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from mideform.cli import parser
-from mideform.config import (PRESETS, ConfigError, DeformConfig, add_config_flags, config_overrides,
-                             options_markdown, parse_setting, resolve_config)
+from mideform.config import PRESETS, ConfigError, DeformConfig, parse_setting, resolve_config
+from mideform.flags import add_config_flags, config_overrides
 
 ROOT = Path(__file__).parents[1]
 FIELDS = [f for f in fields(DeformConfig) if f.name != "preset"]

@@ -10,8 +10,7 @@ from scipy.spatial import cKDTree
 from mideform.cli import main
 from mideform.io import load_mesh, write_obj
 from mideform.geometry.shapes import icosphere
-from mideform.replay import apply_run
-from mideform.run import deform
+from mideform.run import apply_run, deform
 
 TINY = dict(preset="tiny", progress=False, images=False)
 
@@ -202,21 +201,21 @@ def test_an_image_prompts_directional_loss_starts_from_the_source_render():
     from mideform.guidance.encoders import load_encoder
     from mideform.guidance.losses import DELTA_EPS
     from mideform.guidance.targets import ImageTargets
-    from mideform.optimize.deformation import Deformation
+    from mideform.run.assemble import assemble
 
     V, F = icosphere(1)
     enc = load_encoder("tiny")
     target = torch.rand(3, 40, 40, generator=torch.Generator().manual_seed(0))
-    d = Deformation(V, F, resolve_config("tiny", image_prompt="x.png"), enc, images=ImageTargets((target,)))
+    d = assemble(V, F, resolve_config("tiny", image_prompt="x.png"), enc, images=ImageTargets((target,)))
     emb, src = torch.randn(2, 4, enc.embed_dim, generator=torch.Generator().manual_seed(1))
-    direction = torch.nn.functional.normalize(d.target_embs[0] - src, dim=-1)  # per view: source render -> picture
+    direction = torch.nn.functional.normalize(d.guidance.target_embs[0] - src, dim=-1)  # per view: source render -> picture
     change = emb - src
     soft = DELTA_EPS * src.norm(dim=-1)
     expected = -((change * direction).sum(-1) / torch.sqrt(change.square().sum(-1) + soft ** 2)).mean()
-    assert torch.allclose(d._delta(emb, src), expected, atol=1e-6)
-    fixed_base = -((change * torch.nn.functional.normalize(d.target_embs[0] - src[0], dim=-1)).sum(-1)
+    assert torch.allclose(d.guidance.directional(emb, src), expected, atol=1e-6)
+    fixed_base = -((change * torch.nn.functional.normalize(d.guidance.target_embs[0] - src[0], dim=-1)).sum(-1)
                    / torch.sqrt(change.square().sum(-1) + soft ** 2)).mean()
-    assert not torch.allclose(d._delta(emb, src), fixed_base, atol=1e-4)  # not one base for every view
+    assert not torch.allclose(d.guidance.directional(emb, src), fixed_base, atol=1e-4)  # not one base for every view
 
 
 @pytest.mark.parametrize("content", [b"not an image", b"\x89PNG\r\n\x1a\n broken"])
@@ -314,7 +313,7 @@ def test_apply_of_a_run_made_from_arrays_uses_the_runs_own_source_copy(tmp_path)
 def test_the_command_line_and_the_python_api_take_the_control_options():
     import mideform
     from mideform.cli import parser
-    from mideform.config import config_overrides
+    from mideform.flags import config_overrides
 
     args = parser().parse_args(["deform", "m.obj", "--prompt", "a cube", "--prompt", "a cone", "--prompt-weights",
                                  "1,2", "--image-prompt", "p.png", "--symmetry", "z", "--anchors", "a.txt",

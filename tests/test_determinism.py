@@ -26,12 +26,12 @@ def test_two_deterministic_runs_write_byte_identical_results(tmp_path):
 
 
 def test_a_run_resumes_with_deterministic_or_allow_intersections_changed_but_not_its_seed(tmp_path, monkeypatch):
-    import mideform.run
+    import mideform.run.loop
     from mideform.geometry.shapes import icosphere as sphere
     from mideform.run import RunError, deform
 
     called = []  # not for real here: one Dr.Jit thread would stay for the rest of the test process
-    monkeypatch.setattr(mideform.run, "make_deterministic", lambda: called.append(True))
+    monkeypatch.setattr(mideform.run.loop, "make_deterministic", lambda: called.append(True))
 
     run = dict(preset="tiny", iters=2, images=False, progress=False)
     deform(sphere(1), "a cube", None, tmp_path / "r", **run)

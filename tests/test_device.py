@@ -18,7 +18,8 @@ from mideform.config import resolve_config
 from mideform.geometry.shapes import icosphere
 from mideform.io.writers import write_obj
 from mideform.guidance.encoders import load_encoder
-from mideform.optimize.deformation import Deformation, encoder_precision
+from mideform.optimize.deformation import cpu_has_bf16, encoder_precision
+from mideform.run.assemble import assemble
 from mideform.render import backend
 from mideform.render.backend import DeviceError, resolve_device
 
@@ -69,11 +70,21 @@ def test_one_process_renders_with_one_variant():
 def test_encoder_precision(monkeypatch):
     assert encoder_precision("auto", "cuda") == "fp16"  # as the reference's CLIP on a GPU
     assert encoder_precision("fp32", "cuda") == "fp32" and encoder_precision("bf16", "cpu") == "bf16"
-    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False)
-    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False)
+    import mideform.optimize.deformation as deformation
+
+    monkeypatch.setattr(deformation, "cpu_has_bf16", lambda: False)
     assert encoder_precision("auto", "cpu") == "fp32"  # emulated bfloat16 would be slower
-    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: True)
+    monkeypatch.setattr(deformation, "cpu_has_bf16", lambda: True)
     assert encoder_precision("auto", "cpu") == "bf16"
+
+
+def test_cpu_has_bf16_reads_the_kernels_flags(tmp_path):
+    (tmp_path / "plain").write_text("processor : 0\nflags : fpu sse2 avx2 avx512f\n")
+    (tmp_path / "bf16").write_text("processor : 0\nflags : fpu avx512f avx512_bf16\n")
+    (tmp_path / "amx").write_text("processor : 0\nflags : fpu amx_tile amx_bf16\n")
+    assert not cpu_has_bf16(str(tmp_path / "plain")) and not cpu_has_bf16(str(tmp_path / "missing"))
+    assert cpu_has_bf16(str(tmp_path / "bf16")) and cpu_has_bf16(str(tmp_path / "amx"))
+    assert cpu_has_bf16() == (torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())  # as torch sees it
 
 
 @pytest.fixture
@@ -115,7 +126,7 @@ def _deformation(device, **settings):
     V, F = icosphere(2)
     cfg = resolve_config("tiny", prompt="a cube", base_prompt="a sphere", views=4, vc_views=0, vc_every=1,
                          device=device, **settings)
-    return Deformation(V, F, cfg, load_encoder("tiny"))
+    return assemble(V, F, cfg, load_encoder("tiny"))
 
 
 class _Watch(TorchFunctionMode):
@@ -148,7 +159,7 @@ def test_every_tensor_of_a_step_is_on_the_configured_device(device):
         result = d.step(1)
     assert not result.rolled_back
     assert watch.devices == {device}, watch.devices
-    assert d.param.parameter.device.type == device and next(d.encoder.parameters()).device.type == device
+    assert d.param.parameter.device.type == device and next(d.guidance.encoder.parameters()).device.type == device
 
 
 @pytest.mark.parametrize("device", DEVICES)

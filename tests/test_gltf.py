@@ -18,7 +18,7 @@ from test_mesh import assert_mesh_error
 
 from mideform.geometry import normalize
 from mideform.io import MeshError, load_mesh
-from mideform.outputs import result_name, write_mesh_outputs, write_result_mesh
+from mideform.run.outputs import result_name, write_mesh_outputs, write_result_mesh
 
 # a unit box as glTF stores it: 4 vertices per side (24), split at every edge by normals and UVs
 CORNERS = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=np.float64)

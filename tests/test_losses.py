@@ -119,7 +119,7 @@ def test_view_consistency_compares_a_fixed_random_subset_of_at_most_vc_max_verti
     from mideform.config import resolve_config
     from mideform.geometry.shapes import icosphere
     from mideform.guidance.encoders import load_encoder
-    from mideform.optimize.deformation import Deformation
+    from mideform.run.assemble import assemble
     from mideform.render.renderer import Renderer
 
     V, F = icosphere(2)  # 162 vertices
@@ -128,15 +128,15 @@ def test_view_consistency_compares_a_fixed_random_subset_of_at_most_vc_max_verti
     monkeypatch.setattr(Renderer, "visibility",
                         lambda self, Vx, cam, vertices=None: (asked.append(vertices.clone()), real(self, Vx, cam, vertices))[1])
     cfg = resolve_config("tiny", prompt=("a cube",), vc_max_vertices=50, views=3, vc_views=0)
-    d = Deformation(V, F, cfg, load_encoder("tiny"))
-    keep = d.vc_vertices
+    d = assemble(V, F, cfg, load_encoder("tiny"))
+    keep = d.guidance.vc_vertices
     assert len(keep) == 50 and torch.equal(keep, keep.unique()) and int(keep.max()) < len(V)
     for t in range(2):
         d.step(t)
     assert len(asked) >= 4 and all(torch.equal(a, keep) for a in asked)
-    again = Deformation(V, F, cfg, load_encoder("tiny")).vc_vertices
-    other = Deformation(V, F, resolve_config("tiny", prompt=("a cube",), vc_max_vertices=50, seed=1), load_encoder("tiny"))
-    assert torch.equal(again, keep) and not torch.equal(other.vc_vertices, keep)
+    again = assemble(V, F, cfg, load_encoder("tiny")).guidance.vc_vertices
+    other = assemble(V, F, resolve_config("tiny", prompt=("a cube",), vc_max_vertices=50, seed=1), load_encoder("tiny"))
+    assert torch.equal(again, keep) and not torch.equal(other.guidance.vc_vertices, keep)
     for cap in (0, 500):  # 0: every vertex; more than the mesh has: every vertex
-        full = Deformation(V, F, resolve_config("tiny", prompt=("a cube",), vc_max_vertices=cap), load_encoder("tiny"))
-        assert torch.equal(full.vc_vertices, torch.arange(len(V)))
+        full = assemble(V, F, resolve_config("tiny", prompt=("a cube",), vc_max_vertices=cap), load_encoder("tiny"))
+        assert torch.equal(full.guidance.vc_vertices, torch.arange(len(V)))

@@ -572,7 +572,7 @@ def test_write_into_missing_folder_creates_it_with_plain_permissions(tmp_path):
 
 
 def test_write_where_a_folder_cannot_be_made(tmp_path):
-    from mideform.atomic import WriteError
+    from mideform.io.atomic import WriteError
 
     (tmp_path / "file").write_text("x")
     with pytest.raises(WriteError, match="cannot create folder"):

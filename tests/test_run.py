@@ -11,6 +11,7 @@ import pytest
 from mideform.cli import main
 from mideform.io import load_mesh, write_obj
 from mideform.optimize.deformation import Deformation
+from mideform.run.assemble import assemble
 from mideform.run import RunError, deform
 from mideform.geometry.shapes import icosphere
 
@@ -405,7 +406,6 @@ def test_best_meshes_are_the_vertices_of_the_lowest_losses(tmp_path, mesh_with_u
 
 
 def test_a_z_up_mesh_is_deformed_upright_and_written_back_z_up(tmp_path):
-    from mideform.config import DeformConfig
     from mideform.geometry.inspection import inspect_mesh
 
     V, F = icosphere(2)
@@ -594,7 +594,7 @@ def test_growing_a_framed_runs_mesh_changes_none_of_the_images_its_directional_l
     monkeypatch.setattr(ImageFormation, "images", watch)
     for cameras, unchanged in (("framed", True), ("reference", False)):
         cfg = resolve_config("tiny", prompt="a cube", base_prompt="a sphere", cameras=cameras, views=2, vc=False)
-        d = Deformation(V, F, cfg, load_encoder("tiny"))
+        d = assemble(V, F, cfg, load_encoder("tiny"))
         with torch.no_grad():
             d.param.parameter.mul_(1.3)  # every Jacobian ×1.3: the sphere grown 1.3 times
         d.step(0)

@@ -56,6 +56,15 @@ def test_a_bad_setting_or_combination_is_refused_in_one_line(config, message):
 def test_a_setting_at_its_default_needs_nothing_and_the_refusal_names_only_what_is_off():
     TrainConfig(pair_batch=16, change_mild=0.5, direction_weight=1.0).validate()  # the defaults: not given
     TrainConfig(pairs=4, family_changes=5, change_mild=0.2, generic=0.3, pair_generic=0.5).validate()
+    # pair_generic needs generic and pairs: with both off it names both, with one on only the other
+    with pytest.raises(ConfigError, match="^--pair-generic needs --generic G > 0 and --pairs N > 0$"):
+        TrainConfig(pair_generic=0.5).validate()
+    with pytest.raises(ConfigError) as err:
+        TrainConfig(pair_generic=0.5, pairs=4).validate()
+    assert "--generic" in str(err.value) and "--pairs" not in str(err.value)
+    with pytest.raises(ConfigError) as err:
+        TrainConfig(pair_generic=0.5, generic=0.3).validate()
+    assert "--pairs" in str(err.value) and "--generic" not in str(err.value)
 
 
 def test_a_missing_init_is_refused_and_the_command_line_exits_with_the_one_line(tmp_path, capsys):
@@ -68,9 +77,16 @@ def test_a_missing_init_is_refused_and_the_command_line_exits_with_the_one_line(
     assert capsys.readouterr().err.strip() == f"--init {nope}: no such weights file"
 
 
-def test_no_flag_is_left_of_the_trials():
+def test_every_setting_has_a_flag_and_no_flag_is_left_of_the_trials():
+    import argparse
+
+    from training.settings import add_flags
+
+    parser = argparse.ArgumentParser()
+    add_flags(parser)
+    dests = set(vars(parser.parse_args([])))
     names = {f.name for f in fields(TrainConfig)}
-    assert len(names) == 37
+    assert names <= dests  # each declared setting is reachable from the command line, by its own flag
     trials = {"faint_pairs", "chiral_twists", "hand_weight", "stretch_off", "opposite_sizes", "low_twists",
               "warp_pairs", "distinct_deforms", "contrast", "growth_pairs", "hand_text"}
     assert not names & trials

@@ -2,16 +2,15 @@
 import json
 
 import numpy as np
-import pytest
 import torch
 
-import mideform.run
+import mideform.run.loop
 from mideform.cli import main
 from mideform.geometry import normalize
 from mideform.geometry.intersections import new_pairs
 from mideform.geometry.shapes import cube
 from mideform.io import load_mesh, mesh_from_arrays, write_obj
-from mideform.outputs import untangled
+from mideform.run.outputs import untangled
 
 TINY = dict(preset="tiny", iters=1, views=2, res=16, spp=1, progress=False, images=False)
 
@@ -56,7 +55,7 @@ def test_a_result_that_intersects_itself_is_written_where_it_does_not(tmp_path, 
     loaded = load_mesh(path)
     V_unit, transform = normalize(loaded.V)
     crossing = transform.apply(pushed(loaded.V, 1.0))  # what the run "made": the cubes overlapping
-    monkeypatch.setattr(mideform.run, "_current_vertices", lambda d: crossing)
+    monkeypatch.setattr(mideform.run.loop, "_current_vertices", lambda d: crossing)
     summary = mideform.run.deform(path, "a cube", None, tmp_path / "run", **TINY)
     record = summary["intersections"]
     assert record["new_pairs_before"] > 0 and record["new_pairs_after"] == 0 and 0.5 - 1 / 64 <= record["s"] <= 0.5
@@ -77,7 +76,7 @@ def test_allow_intersections_keeps_the_raw_result(tmp_path, monkeypatch):
     loaded = load_mesh(path)
     V_unit, transform = normalize(loaded.V)
     crossing = transform.apply(pushed(loaded.V, 1.0))
-    monkeypatch.setattr(mideform.run, "_current_vertices", lambda d: crossing)
+    monkeypatch.setattr(mideform.run.loop, "_current_vertices", lambda d: crossing)
     summary = mideform.run.deform(path, "a cube", None, tmp_path / "run", allow_intersections=True, **TINY)
     assert summary["intersections"]["s"] == 1.0 and summary["intersections"]["new_pairs_after"] > 0
     np.testing.assert_allclose(load_mesh(tmp_path / "run" / "result.obj").V_file, pushed(V, 1.0), atol=1e-9)
@@ -92,7 +91,7 @@ def test_a_source_that_intersects_itself_keeps_its_own_and_gets_none_new(tmp_pat
     _, transform = normalize(loaded.V)
     lifted = V.copy()
     lifted[:, 1] *= 1.5  # the same overlap, taller: the same faces cross, none that did not
-    monkeypatch.setattr(mideform.run, "_current_vertices", lambda d: transform.apply(lifted))
+    monkeypatch.setattr(mideform.run.loop, "_current_vertices", lambda d: transform.apply(lifted))
     summary = mideform.run.deform(path, "a cube", None, tmp_path / "run", **TINY)
     record = summary["intersections"]
     assert record["source_pairs"] > 0

@@ -176,7 +176,7 @@ def smooth_displacement(V: np.ndarray, rng: np.random.Generator, waves: int = 6,
     ``V + a * D`` moves no point by more than a of the size in any axis, in no way any caption names.
 
     What it is for: a text change that random changes like this satisfy (trial T's "a twisted
-    chair", stage 18 of ``benchmarks/results/objects_directions.md``) lets a run score without making
+    chair", in the bundled model's trial notes, in the repository history before 0.2.0) lets a run score without making
     the attribute; ``benchmarks/direction_probe.py --noise`` scores them."""
     size = float(np.ptp(V, axis=0).max())
     X = (V - V.mean(axis=0)) / size
@@ -201,8 +201,8 @@ def part_warp(V: np.ndarray, rng: np.random.Generator, kind: str | None = None, 
     What is not given is drawn from ``rng`` (kind from ``WARPS``, amount from ``WARP_AMOUNT``, cut
     from 0.3–0.6, top half of the time, inward a quarter of the time). Returns V (n,3).
 
-    What it is for: runs on chair2 asked for "a twisted chair" spread its legs (stage 16 of
-    ``benchmarks/results/objects_directions.md``), and the shipped model scores chair2 with its legs
+    What it is for: runs on chair2 asked for "a twisted chair" spread its legs (stage 16 of the
+    bundled model's trial notes, in the repository history before 0.2.0), and the shipped model scores chair2 with its legs
     spread at 0.28–0.37 on the twist's direction, above a 90° twist (0.29)."""
     kind = kind or WARPS[int(rng.integers(len(WARPS)))]
     if kind not in WARPS:

@@ -12,7 +12,8 @@ import time
 import numpy as np
 
 from ..config import resolve_config
-from ..optimize.deformation import STAGES, Deformation, encoder_precision
+from ..optimize.deformation import STAGES, encoder_precision
+from ..run.assemble import assemble
 from ..optimize.views import vc_active
 from ..render.backend import VARIANTS, resolve_device
 
@@ -22,7 +23,7 @@ __all__ = ["run_bench", "time_iterations"]
 def time_iterations(V, F, cfg, encoder, iters: int, device: str = "cpu") -> dict:
     """Mean seconds per stage over ``iters`` iterations after one warm-up: {stage: s, 'total': s,
     'uploads': vertex uploads to the scene per iteration}."""
-    d = Deformation(V, F, cfg, encoder, device=device)
+    d = assemble(V, F, cfg, encoder, device=device)
     d.step(0)
     sums = dict.fromkeys(STAGES, 0.0)
     with_vc = []

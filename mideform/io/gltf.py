@@ -59,7 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_write_bytes
+from .atomic import atomic_write_bytes
 from .errors import MeshError, _n
 
 __all__ = ["GLTF_EXTENSIONS", "GltfSource", "read_gltf", "write_gltf_like", "gltf_written"]

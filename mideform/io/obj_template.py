@@ -15,7 +15,7 @@ from pathlib import Path
 import igl
 import numpy as np
 
-from ..atomic import atomic_write_bytes
+from .atomic import atomic_write_bytes
 from .errors import MeshError
 
 __all__ = ["write_obj_like", "material_files"]

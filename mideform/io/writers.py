@@ -1,6 +1,6 @@
 """Writing triangle meshes: ``write_obj``, ``write_ply`` and the ``correspondence_colors`` to paint.
 
-Every write is atomic (``mideform.atomic.atomic_write``) and refuses a broken mesh (NaN/Inf
+Every write is atomic (``mideform.io.atomic.atomic_write``) and refuses a broken mesh (NaN/Inf
 positions, face indices out of range) with a ``MeshError``. OBJ is written by libigl, with its C
 output captured for the error message; PLY is written here as binary little-endian because
 libigl's writer has no per-vertex colours.
@@ -10,7 +10,7 @@ from __future__ import annotations
 import igl
 import numpy as np
 
-from ..atomic import atomic_write
+from .atomic import atomic_write
 from .errors import MeshError, as_faces, as_vertices
 from .obj_off import _captured_output
 

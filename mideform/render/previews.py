@@ -11,7 +11,7 @@ import numpy as np
 import torch
 from PIL import Image
 
-from ..atomic import atomic_write, atomic_write_bytes
+from ..io.atomic import atomic_write, atomic_write_bytes
 from ..io import load_mesh
 from ..geometry import normalize
 from .cameras import Camera, fixed_cameras, with_key_light

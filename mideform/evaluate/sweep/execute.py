@@ -79,7 +79,12 @@ def _run_local(rows, out, workers, eval_encoder, report):
 
 
 def _run_dask(rows, out, scheduler, eval_encoder, report):
-    from dask.distributed import Client, as_completed
+    try:
+        from dask.distributed import Client, as_completed
+    except ImportError:
+        from ...config import ConfigError
+
+        raise ConfigError("--scheduler needs Dask's distributed scheduler: pip install 'mideform[sweep]'") from None
 
     client = scheduler if not isinstance(scheduler, str) else Client(scheduler, timeout="10s")
     try:

@@ -94,7 +94,7 @@ def _short(v):
 
 
 def _write_table(stem: Path, rows: list[dict]) -> None:
-    from ...atomic import atomic_write_bytes
+    from ...io.atomic import atomic_write_bytes
 
     keys = list(rows[0]) if rows else []
     buf = io.StringIO()

@@ -17,31 +17,26 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from . import __version__
-from .atomic import atomic_write_bytes
-from .config import ConfigError, DeformConfig, resolve_config
+from ..io.atomic import atomic_write_bytes
+from ..config import ConfigError, DeformConfig, resolve_config
 from .figures import write_figures
-from .io import LoadedMesh, load_mesh, mesh_from_arrays
-from .geometry import NormalizeTransform, normalize
-from .guidance.losses import LOSS_NAMES
-from .guidance.targets import read_image_targets, target_labels
-from .optimize.constraints import constraints_for
-from .optimize.deformation import STAGES, Deformation, encoder_precision
+from ..io import LoadedMesh, load_mesh, mesh_from_arrays
+from ..geometry import NormalizeTransform, normalize
+from ..guidance.losses import LOSS_NAMES
+from ..guidance.targets import read_image_targets, target_labels
+from ..optimize.constraints import constraints_for
+from ..optimize.deformation import STAGES, Deformation, encoder_precision
+from .assemble import assemble
+from .folder import CHECKPOINT, RUN_FILE, RunError, prepare_out, read_log, run_identity, write_log
 from .outputs import backoff_note, untangled, write_json, written_source_pairs, write_mesh_outputs, write_result_mesh
-from .render.backend import VARIANTS, make_deterministic, resolve_device
-from .render.previews import preview_images, preview_layers, save_exr, save_png
-from .render.scenes import scene_mesh_file
+from ..render.backend import VARIANTS, make_deterministic, resolve_device
+from ..render.previews import preview_images, preview_layers, save_exr, save_png
+from ..render.scenes import scene_mesh_file
 
 __all__ = ["deform", "RunError", "Interrupted", "load_input"]
 
-CHECKPOINT = "checkpoint.pt"
-RUN_FILE = "config.json"
 FIGURE_SNAPSHOTS = 6  # the last N snapshots go into the figures
 BEST = ("clip", "total")  # best_<name>.obj: the vertices with the lowest such loss, as the reference keeps
-
-
-class RunError(ValueError):
-    """The run cannot start as asked (output folder, resume); one line saying what to do."""
 
 
 class Interrupted(KeyboardInterrupt):
@@ -88,70 +83,6 @@ class _Run:
     source_pairs: np.ndarray | None = None  # the source's own crossing pairs as written (found once)
 
 
-# --- output folder -----------------------------------------------------------------------------------
-def _identity(cfg: DeformConfig, mesh_label: str) -> dict:
-    return {"mideform": __version__, "mesh": mesh_label, "config": cfg.to_dict()}
-
-
-def _prepare_out(out: Path, identity: dict, resume: bool) -> bool:
-    """Check the folder; return True if a checkpoint there should be resumed."""
-    run_file = out / RUN_FILE
-    if out.exists() and not out.is_dir():
-        raise RunError(f"--out {out} is a file; give a folder")
-    if out.is_dir() and any(out.iterdir()):
-        if not run_file.is_file():
-            raise RunError(f"--out {out} is not empty and holds no mideform run; choose a new or empty folder")
-        try:
-            theirs = json.loads(run_file.read_text())
-        except ValueError:
-            raise RunError(f"{run_file} is unreadable; choose another --out") from None
-        if not resume:
-            raise RunError(f"--out {out} holds another run; pass --resume to continue it or choose another --out")
-        ours_cfg = _comparable(identity["config"])
-        # a setting added since that run was made counts as its declared default there
-        theirs_cfg = _comparable(dict(DeformConfig().to_dict(), **theirs.get("config", {})))
-        diff = sorted(k for k in set(ours_cfg) | set(theirs_cfg) if ours_cfg.get(k) != theirs_cfg.get(k))
-        if theirs.get("mesh") != identity["mesh"]:
-            diff.insert(0, "mesh")
-        if diff:
-            raise RunError(f"--resume: the run in {out} has other settings ({', '.join(diff)}); use the same ones or another --out")
-        return (out / CHECKPOINT).is_file()
-    return False
-
-
-_RESUMABLE_CHANGES = ("device", "deterministic", "allow_intersections")
-
-
-def _comparable(config: dict) -> dict:
-    """A config as config.json holds it (lists, not tuples; one prompt as a list of one), less
-    what a resumed run may change: the device (another machine), --deterministic and
-    --allow-intersections (how it runs and what it writes, not what it optimises)."""
-    try:
-        config = DeformConfig(**config).to_dict()
-    except TypeError:  # a setting this version does not know: compared as it is
-        pass
-    config = {k: v for k, v in config.items() if k not in _RESUMABLE_CHANGES}
-    return json.loads(json.dumps(config))
-
-
-def _read_log(path: Path, keep_below: int) -> list[dict]:
-    if not path.is_file():
-        return []
-    rows = []
-    for line in path.read_text().splitlines():
-        try:
-            row = json.loads(line)
-        except ValueError:  # a line cut by kill -9
-            continue
-        if row.get("iter", keep_below) < keep_below:
-            rows.append(row)
-    return rows
-
-
-def _write_log(path: Path, rows: list[dict]) -> None:
-    atomic_write_bytes(path, "".join(json.dumps(r) + "\n" for r in rows).encode())
-
-
 # --- the run ------------------------------------------------------------------------------------------
 def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out="out", *, preset: str = "cpu",
            config_file=None, resume: bool = False, progress: bool = True, encoder=None, images: bool = True,
@@ -167,8 +98,8 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
     Mirrors ``mideform deform``; raises MeshError / ConfigError / EncoderError / RunError for bad
     input, ``Interrupted`` after Ctrl-C (outputs and checkpoint written).
     """
-    from .guidance.encoders import EncoderError, auto_encoder, load_encoder
-    from .guidance.encoders.specs import BUNDLED, unknown_words
+    from ..guidance.encoders import auto_encoder, load_encoder
+    from ..guidance.encoders.specs import BUNDLED, unknown_words
 
     if isinstance(encoder, str):  # a spec, like --encoder; else an Encoder object (or None)
         settings["encoder"], encoder = encoder, None
@@ -184,13 +115,13 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         loaded, scene_xml = load_input(mesh)
         label = str(Path(mesh).resolve())
     device, why = resolve_device(cfg.device)  # --device cuda without one: one line, before any output
-    identity = _identity(cfg, label)
+    identity = run_identity(cfg, label)
     identity["device"] = {"device": device, "variant": VARIANTS[device],
                           "encoder_precision": encoder_precision(cfg.precision, device)}
     V_unit, transform = normalize(loaded.V, up=cfg.up)
     constraints = constraints_for(cfg, loaded, transform)  # bad --region/--anchors/--symmetry: before any output
     targets = read_image_targets(cfg)
-    do_resume = _prepare_out(out, identity, resume)
+    do_resume = prepare_out(out, identity, resume)
     if encoder is None and cfg.encoder == "auto" and cfg.preset == "paper" and not explicit_encoder:
         encoder = _paper_encoder()
     elif encoder is None and cfg.encoder == "auto":
@@ -218,7 +149,7 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
     if scene_xml is not None:
         atomic_write_bytes(out / "scene.xml", scene_xml)
         cfg = type(cfg)(**dict(cfg.to_dict(), scene=str(out / "scene.xml")))
-    deformation = Deformation(V_unit, loaded.F, cfg, encoder, constraints, targets, device=device)
+    deformation = assemble(V_unit, loaded.F, cfg, encoder, constraints, targets, device=device)
     run = _Run(out, cfg, loaded, transform, deformation, encoder)
     if do_resume:
         ckpt = torch.load(out / CHECKPOINT, weights_only=True, map_location=deformation.device)  # resumable elsewhere
@@ -228,8 +159,8 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         run.snapshots = _read_snapshots(run)
     write_json(out / RUN_FILE, identity)
     log_path = out / "log.jsonl"
-    run.rows = _read_log(log_path, run.done)
-    _write_log(log_path, run.rows)
+    run.rows = read_log(log_path, run.done)
+    write_log(log_path, run.rows)
     try:
         _loop(run, log_path, progress)
     except KeyboardInterrupt:
@@ -253,7 +184,7 @@ def _absolute_paths(cfg: DeformConfig) -> DeformConfig:
 
 def _paper_encoder():
     """CLIP ViT-B/32 for ``--preset paper``: the paper means real CLIP, so no quiet fallback."""
-    from .guidance.encoders import EncoderError, load_encoder
+    from ..guidance.encoders import EncoderError, load_encoder
 
     try:
         return load_encoder("ViT-B-32:openai")

@@ -18,14 +18,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .config import ConfigError, DeformConfig
-from .io import load_mesh
-from .geometry import normalize
-from .optimize.constraints import constraints_for
-from .optimize.parameterization import make_parameterization
-from .io.gltf import GLTF_EXTENSIONS
+from ..config import ConfigError, DeformConfig
+from ..io import load_mesh
+from ..geometry import normalize
+from ..optimize.constraints import constraints_for
+from ..optimize.parameterization import make_parameterization
+from ..io.gltf import GLTF_EXTENSIONS
 from .outputs import copy_materials, result_name, untangled, write_result_mesh, written_source_pairs
-from .run import CHECKPOINT, RUN_FILE, RunError, load_input
+from .folder import CHECKPOINT, RUN_FILE, RunError
+from .loop import load_input
 
 __all__ = ["apply_run", "parse_strengths", "strength_paths"]
 
@@ -115,7 +116,7 @@ def apply_run(run_dir, strengths, out, *, images: bool = True, allow_intersectio
     strip = None
     if images and len(strengths) > 1:
         from .figures import color_renderer, snapshot_strip
-        from .render.previews import save_png
+        from ..render.previews import save_png
 
         strip = out.with_name(f"{out.stem}_strip.png")
         save_png(strip, snapshot_strip(color_renderer(V_unit, loaded.F, res=192), meshes))

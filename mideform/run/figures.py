@@ -13,14 +13,14 @@ import numpy as np
 import torch
 from PIL import Image
 
-from .atomic import atomic_write_bytes
-from .io import correspondence_colors
-from .guidance.losses import LOSS_NAMES
-from .render.cameras import Camera, framing_distance, with_key_light
-from .render.colour import to_uint8
-from .render.previews import save_png
-from .render.renderer import Renderer
-from .render.scenes import SCENES_DIR
+from ..io.atomic import atomic_write_bytes
+from ..io import correspondence_colors
+from ..guidance.losses import LOSS_NAMES
+from ..render.cameras import Camera, framing_distance, with_key_light
+from ..render.colour import to_uint8
+from ..render.previews import save_png
+from ..render.renderer import Renderer
+from ..render.scenes import SCENES_DIR
 
 __all__ = ["color_renderer", "turntable_gif", "side_by_side", "snapshot_strip", "loss_curves", "write_figures"]
 

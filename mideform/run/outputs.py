@@ -13,14 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_write_bytes
-from .geometry.backoff import back_off
-from .geometry.intersections import find_intersections, intersecting_pairs, obj_written, pairs_not_in
-from .io import correspondence_colors, write_obj, write_ply
-from .io.gltf import GLTF_EXTENSIONS, gltf_written, write_gltf_like
-from .io.obj_template import material_files, write_obj_like
-from .io.ply import ply_vertex_properties
-from .io.writers import write_ply_like
+from ..io.atomic import atomic_write_bytes
+from ..geometry.backoff import back_off
+from ..geometry.intersections import find_intersections, intersecting_pairs, obj_written, pairs_not_in
+from ..io import correspondence_colors, write_obj, write_ply
+from ..io.gltf import GLTF_EXTENSIONS, gltf_written, write_gltf_like
+from ..io.obj_template import material_files, write_obj_like
+from ..io.ply import ply_vertex_properties
+from ..io.writers import write_ply_like
 
 __all__ = ["untangled", "backoff_note", "written_source_pairs", "written_positions", "write_json", "write_mesh_outputs", "write_result_mesh", "result_name", "copy_materials"]
 

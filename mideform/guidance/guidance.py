@@ -1,0 +1,74 @@
+"""The guidance interface: what turns the rendered views of the deformed mesh into loss terms.
+
+A run's ``Deformation`` renders the views of an iteration and hands them to its guidance as a
+``Seen``; the guidance returns its loss terms by name (``LOSS_NAMES`` for CLIP's; a second kind,
+score distillation, returns its own). The identity regulariser belongs to the parameterisation
+and is added by the deformation, not here.
+
+``ClipGuidance`` (``guidance.clip_guidance``) is the TextDeformer guidance: similarity, ΔCLIP and
+view consistency.
+"""
+from __future__ import annotations
+
+import contextlib
+import time
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import torch
+
+__all__ = ["Guidance", "Seen", "Clock"]
+
+
+@dataclass
+class Seen:
+    """One iteration's views of the deformed mesh, as the guidance is given them.
+
+    V : (n,3) the vertices as the cameras see them (framed), detached use only (visibility)
+    images : (b,3,H,W) the views, tone-mapped as an encoder is shown them, differentiable in V
+    views : the iteration's ``optimize.views.Views``
+    source_images : callable () -> (b,3,H,W), the source seen from the views' source cameras
+        (rendered only when a term asks for it; no gradient)
+    visibility : callable (V, camera, vertices) -> (visible (k,) bool, uv (k,2)), the renderer's
+    """
+
+    V: torch.Tensor
+    images: torch.Tensor
+    views: object
+    source_images: Callable[[], torch.Tensor]
+    visibility: Callable
+
+
+class Clock:
+    """Seconds per stage, charged by wrapping the work: ``with clock("render_fwd"): …``."""
+
+    def __init__(self):
+        self.times: dict[str, float] = {}
+
+    @contextlib.contextmanager
+    def __call__(self, stage: str):
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.charge(stage, time.perf_counter() - start)
+
+    def charge(self, stage: str, seconds: float) -> None:
+        """Add ``seconds`` measured elsewhere (a backward pass's split) to ``stage``."""
+        self.times[stage] = self.times.get(stage, 0.0) + seconds
+
+
+class Guidance(Protocol):
+    """Turns the views of the deformed mesh into loss terms.
+
+    terms(seen, clock) -> {name: scalar tensor}, differentiable in ``seen.images``; it charges its
+    own time to ``clock``'s stages (``optimize.deformation.STAGES``). similarities : (k,) per
+    target, the last call's mean similarity of the views to it (for the log). describe() : a
+    JSON-ready dict for ``summary.json``.
+    """
+
+    similarities: torch.Tensor
+
+    def terms(self, seen: Seen, clock: Clock) -> dict[str, torch.Tensor]: ...
+
+    def describe(self) -> dict: ...

@@ -1,0 +1,41 @@
+"""A ``Deformation`` from its parts: the run builds the stages, in the order the data flows.
+
+mesh → parameterisation (the prefactored solve) → image formation (Mitsuba scenes of the deformed
+mesh and of the source) → guidance (the encoder and its targets) → the optimisation, which is
+given them all.
+"""
+from __future__ import annotations
+
+import torch
+
+from ..guidance.clip_guidance import ClipGuidance
+from ..optimize.constraints import Constraints
+from ..optimize.deformation import Deformation, encoder_precision
+from ..optimize.parameterization import make_parameterization
+from ..render.backend import resolve_device
+from ..render.formation import ImageFormation
+
+__all__ = ["assemble"]
+
+
+def assemble(V, F, config, encoder, constraints: Constraints | None = None, images=None, device: str | None = None
+             ) -> Deformation:
+    """The deformation of the mesh (V, F) that ``config`` describes, with every part built here.
+
+    V : (n,3) float array, source vertices (normalised: bbox centred, longest side 2).
+    F : (m,3) int array.
+    config : DeformConfig.
+    encoder : a loaded ``Encoder`` (``mideform.guidance.encoders``); moved to the device.
+    constraints : ``Constraints`` (region, anchors, symmetry), or None for none.
+    images : ``ImageTargets`` read from ``--image-prompt`` / ``--base-image`` (None: none).
+    device : "cpu" or "cuda" (None: ``resolve_device(config.device)``).
+    """
+    name = device or resolve_device(config.device)[0]
+    precision = encoder_precision(config.precision, name)
+    param = make_parameterization(config.param, V, F, constraints, device=torch.device(name))
+    kw = dict(scene=config.scene, res=config.res, spp=config.spp, sppp=config.sppp, device=name,
+              background=config.background, tone=config.tone)
+    imaging = ImageFormation(V, F, **kw)
+    source_imaging = ImageFormation(V, F, **kw)  # the source in scenes of its own: its positions go in once
+    guidance = ClipGuidance(encoder, config, len(V), images, precision, name)
+    return Deformation(param, imaging, source_imaging, guidance, config, name, precision)
