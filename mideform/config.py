@@ -76,9 +76,6 @@ class DeformConfig:
                              low=0, high=1)
     w_clip: float = option(1.0, "weight of the CLIP loss", low=0)
     w_delta: float = option(1.0, "weight of the directional (ΔCLIP) loss", low=0)
-    delta_order: str = option("reference", "directional loss: subtract the raw embeddings, then normalise (the "
-                                           "reference's), or normalise each embedding first",
-                              choices=("reference", "normalized"))
     delta_softening: float = option(0.1, "directional loss: the image change's norm softened to "
                                          "sqrt(|d|² + (s·|E(source)|)²), so that its gradient stays bounded where the "
                                          "render still equals the source (0: the reference's plain cosine)", low=0)
@@ -105,6 +102,10 @@ class DeformConfig:
     vc_views: int = option(2, "views per iteration that get tokens (0: all), chosen as close pairs", low=0,
                            not_values=((1, "view consistency compares views, use 0 (all) or >= 2"),))
     vc_every: int = option(2, "view consistency every N iterations (the token pass is the costliest stage)", low=1)
+    token_grid: str = option("exact", "view consistency's token grid: the position embedding resized to the grid "
+                             "and each vertex's continuous position (exact), or the reference's (its embedding "
+                             "resampled by the scale factor 25.1/7, vertices binned by their pixel index)",
+                             choices=("exact", "reference"))
     vc_max_vertices: int = option(5000, "view consistency compares at most this many vertices, a fixed random subset "
                                         "(0: all; the reference uses all)", low=0)
     seed: int = option(0, "seed of the random views")

@@ -15,6 +15,7 @@ PRESETS: dict[str, dict] = {
     # the paper's reference settings (hours on a CPU)
     "paper": dict(iters=2500, views=25, res=512, spp=8, alpha=0.5, aug_loc=True, light="cosine", tone="linear",
                   background="screen", scene="reference", recentre=True, fov="reference", vc_stride=8, vc_views=0,
+                  token_grid="reference",
                   vc_every=1, vc_max_vertices=0, snapshot_every=250, checkpoint_every=50),
     # demo: the bundled encoder on a ~1k-face mesh in a few minutes on 2 cores (README's main job)
     "demo": dict(encoder="bundled", cameras="framed", iters=200, views=6, res=128, spp=4, lr=0.02, lr_decay=0.5, vc_stride=8,

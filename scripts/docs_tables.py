@@ -238,7 +238,14 @@ def self_intersecting() -> str:
     return "\n".join(lines) + f"\n\nMade by `{r['command'].strip()}` (mideform {r['mideform_version']}).\n"
 
 
-GENERATORS = {f.__name__: f for f in (options, presets, retrieval, quality, object_edits, scaling, bridge, paper_cost,
+def mesh_walk() -> str:
+    r = _json("mesh_walk.json")
+    walk = " → ".join(f"{s['place']} (`{'`, `'.join(s['modules'])}`)" for s in r["walk"])
+    return (f"{r['stays']} stays in {r['rooms']} rooms, {r['climbs']} climb{'s' if r['climbs'] != 1 else ''} back: "
+            f"{walk}.\n\nMade by `{r['command'].strip()}`.\n")
+
+
+GENERATORS = {f.__name__: f for f in (mesh_walk, options, presets, retrieval, quality, object_edits, scaling, bridge, paper_cost,
                                       delta_softening, reference_images, determinism, control, poisson,
                                       self_intersecting)}
 

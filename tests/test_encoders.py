@@ -1,5 +1,6 @@
 """mideform.guidance.encoders: shapes, the strided patch-token replay against open_clip's own forward,
 gradients, prompt checks, spec parsing and weights lookup. Tiny random models only; no network."""
+import math
 import os
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # belt and braces: nothing here may reach the network
@@ -128,6 +129,30 @@ def test_any_depth_and_patch_size(layers, patch_size):
 def test_pos_embed_interpolation_to_same_grid_is_identity():
     pos = torch.randn(1 + 5 * 5, 12, generator=torch.Generator().manual_seed(1))
     assert torch.equal(interpolate_pos_embed(pos, (5, 5), (5, 5)), pos)
+
+
+def _bicubic_1d(values, x, a=-0.75):
+    """values (n,) sampled at x by torch's bicubic kernel (Keys, a = −0.75), edges clamped: by hand."""
+    def w(t):
+        t = abs(t)
+        return (a + 2) * t**3 - (a + 3) * t**2 + 1 if t <= 1 else a * t**3 - 5 * a * t**2 + 8 * a * t - 4 * a if t < 2 else 0.0
+    f = math.floor(x)
+    return sum(values[min(max(k, 0), len(values) - 1)] * w(x - k) for k in range(f - 1, f + 3))
+
+
+def test_the_references_pos_embed_samples_at_its_scale_factor():
+    """Rows that vary along the columns only: output cell i reads the 7 source columns at
+    (i + ½)·7/25 − ½ resized to the grid, at (i + ½)·7/25.1 − ½ as the reference resamples."""
+    column = [0.0, 1.0, 4.0, 9.0, 16.0, 25.0, 36.0]
+    pos = torch.cat([torch.zeros(1), torch.tensor(column).repeat(7)])[:, None].repeat(1, 2)
+    exact = interpolate_pos_embed(pos, (7, 7), (25, 25))[1:, 0].reshape(25, 25)[12]
+    ref = interpolate_pos_embed(pos, (7, 7), (25, 25), reference=True)[1:, 0].reshape(25, 25)[12]
+    by_hand = {scale: torch.tensor([_bicubic_1d(column, (i + 0.5) * 7 / scale - 0.5) for i in range(25)])
+               for scale in (25, 25.1)}
+    torch.testing.assert_close(exact, by_hand[25].float(), atol=1e-4, rtol=0)
+    torch.testing.assert_close(ref, by_hand[25.1].float(), atol=1e-4, rtol=0)
+    assert not torch.allclose(exact, ref, atol=1e-3)
+    assert torch.equal(interpolate_pos_embed(pos, (7, 7), (7, 7), reference=True), pos)  # the grid unchanged
 
 
 def test_pos_embed_interpolation_keeps_class_row_and_constants():

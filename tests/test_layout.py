@@ -5,8 +5,7 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).parents[1] / "mideform"
 # stages in the order data flows; a module may import from its own stage and earlier ones
-ORDER = ["atomic", "io", "geometry", "render", "guidance", "config", "optimize", "outputs", "figures", "run", "replay", "evaluate",
-         "cli"]
+ORDER = ["io", "geometry", "render", "guidance", "presets", "config", "flags", "optimize", "run", "evaluate", "cli"]
 
 
 def stage_of(module: str) -> str | None:

@@ -28,16 +28,11 @@ def test_delta_clip_loss_direction():
     expected = -float(d @ torch.tensor([-1.0, 1.0, 0.0]) / 2**0.5 / (d.square().sum() + (DELTA_EPS * 2) ** 2) ** 0.5)
     assert delta_clip_loss(towards, src, target, base).item() == pytest.approx(expected, abs=1e-6)
     assert delta_clip_loss(towards, src, target, base, eps=0.0).item() == pytest.approx(-5 / 26**0.5, abs=1e-6)
-    # normalised first (mideform's earlier order): |d| = sqrt 2, the cosine softened by eps
-    soft = 2**0.5 / (2 + DELTA_EPS**2) ** 0.5
-    assert delta_clip_loss(towards, src, target, base, normalize_first=True).item() == pytest.approx(-soft, abs=1e-6)
-    assert delta_clip_loss(src, towards, target, base, normalize_first=True).item() == pytest.approx(soft, abs=1e-6)
     sideways = torch.tensor([[2.0, 0.0, 1.0]])  # changed, but not in the text's direction
     assert -0.1 < delta_clip_loss(sideways, src, target, base).item() < 0.5
 
 
-@pytest.mark.parametrize("normalize_first", [False, True])
-def test_delta_clip_gradient_at_the_start_is_bounded_whatever_the_embedding_norm(normalize_first):
+def test_delta_clip_gradient_at_the_start_is_bounded_whatever_the_embedding_norm():
     """No change yet (or at float rounding): loss 0, and a gradient bounded by 1/(eps·|E(source)|),
     not 1/|d| — for raw embeddings of norm ~12 (the bundled model's) as for unit ones."""
     gen = torch.Generator().manual_seed(0)
@@ -45,13 +40,12 @@ def test_delta_clip_gradient_at_the_start_is_bounded_whatever_the_embedding_norm
     src = torch.randn(1, 8, generator=gen) * 12 / 8**0.5
     for nudge in (0.0, 1e-6):
         x = (src + nudge * torch.ones(1, 8)).requires_grad_(True)
-        loss = delta_clip_loss(x, src, target, base, normalize_first=normalize_first)
+        loss = delta_clip_loss(x, src, target, base)
         loss.backward()
         assert abs(loss.item()) < 1e-4 and torch.isfinite(x.grad).all()
-        bound = 1.0 / DELTA_EPS if normalize_first else 1.0 / (DELTA_EPS * float(src.norm()))
+        bound = 1.0 / (DELTA_EPS * float(src.norm()))
         assert float(x.grad.norm()) <= bound * 1.01
-    # and the same softening means the same thing in both orders: a step of 10 % of |E(source)|
-    # along the text direction gives the same loss
+    # a step of 10 % of |E(source)| along the text direction: |d| equals the softening
     d_txt = torch.nn.functional.normalize(target - base, dim=-1)
     step = src + 0.1 * float(src.norm()) * d_txt
     raw = delta_clip_loss(step, src, target, base).item()
@@ -83,6 +77,18 @@ def test_nearest_tokens_take_each_points_nearest_patch_centre_row_major():
     # pixels near the right edge go to patches 22, 23 and 24 in turn (the reference's clamp sends all to 24)
     edge = torch.tensor([[2.0 * x, 2.0 * 16] for x in (192.5, 199.5, 200.5, 207.5, 212.5)])
     assert [i % 25 for i in nearest_tokens(edge, 448, patch, stride, size, grid).tolist()] == [22, 23, 23, 24, 24]
+
+
+def test_the_references_bins_truncate_to_a_pixel_index_first():
+    """The reference bins trunc(u − ½), then rounds (p − 15.5)/8: a point in the left half of a pixel
+    goes one pixel left. The boundary between tokens 0 and 1 is at u = 20 (continuous) and 20.5 (binned)."""
+    patch, stride, size, grid = 32, 8, 224, (25, 25)
+    uv = torch.tensor([[20.3, 16.0], [20.7, 16.0], [19.9, 16.0]])
+    exact = nearest_tokens(uv, 224, patch, stride, size, grid).tolist()
+    ref = nearest_tokens(uv, 224, patch, stride, size, grid, bins="reference").tolist()
+    assert exact == [1, 1, 0] and ref == [0, 1, 0]
+    with pytest.raises(ValueError, match="bins"):
+        nearest_tokens(uv, 224, patch, stride, size, grid, bins="nope")
 
 
 def _grid(values):
@@ -119,14 +125,23 @@ def test_view_consistency_compares_a_fixed_random_subset_of_at_most_vc_max_verti
     from mideform.config import resolve_config
     from mideform.geometry.shapes import icosphere
     from mideform.guidance.encoders import load_encoder
-    from mideform.run.assemble import assemble
     from mideform.render.renderer import Renderer
+    from mideform.run.assemble import assemble
 
     V, F = icosphere(2)  # 162 vertices
-    asked = []
+    import mideform.guidance.clip_guidance as clip_guidance
+
+    asked = []  # the vertices each view-consistency view compares: the renderer reports each vertex's index as its uv
     real = Renderer.visibility
-    monkeypatch.setattr(Renderer, "visibility",
-                        lambda self, Vx, cam, vertices=None: (asked.append(vertices.clone()), real(self, Vx, cam, vertices))[1])
+
+    def visibility(self, Vx, cam, vertices=None):
+        visible, uv = real(self, Vx, cam, vertices)
+        return torch.ones_like(visible), torch.arange(len(uv), dtype=uv.dtype)[:, None].repeat(1, 2)
+
+    real_tokens = clip_guidance.nearest_tokens
+    monkeypatch.setattr(Renderer, "visibility", visibility)
+    monkeypatch.setattr(clip_guidance, "nearest_tokens",
+                        lambda uv, *a, **k: (asked.append(uv[:, 0].long().clone()), real_tokens(uv, *a, **k))[1])
     cfg = resolve_config("tiny", prompt=("a cube",), vc_max_vertices=50, views=3, vc_views=0)
     d = assemble(V, F, cfg, load_encoder("tiny"))
     keep = d.guidance.vc_vertices

@@ -37,7 +37,7 @@ class ClipGuidance:
     ----------
     encoder : a loaded ``Encoder`` (``mideform.guidance.encoders``), moved to ``device``.
     config : DeformConfig (prompt, base_prompt, target_weights, w_delta, vc_stride, vc_max_vertices,
-        delta_softening, delta_order, res, seed).
+        delta_softening, token_grid, res, seed).
     n_verts : int, the mesh's vertex count (the view-consistency subset is drawn from it).
     images : ``ImageTargets`` (--image-prompt / --base-image) or None.
     precision : "fp32", "bf16" or "fp16", the encoder's arithmetic (autocast).
@@ -81,16 +81,14 @@ class ClipGuidance:
 
     def terms(self, seen: Seen, clock: Clock) -> dict[str, torch.Tensor]:
         """{"clip", "delta_clip" (with a direction), "view_consistency" (on its iterations)}."""
-        cfg, enc, views, xin = self.cfg, self.encoder, seen.views, seen.images
+        cfg, enc, views, xin, srcs = self.cfg, self.encoder, seen.views, seen.images, seen.source_images
         use_delta = self.uses_source
-        with clock("render_fwd"), torch.no_grad():
-            srcs = seen.source_images() if use_delta else None
         terms = {}
         sel, tokens, emb = list(views.vc_views), None, None
         with clock("encoder_fwd"):
             with self._autocast():
                 if sel and cfg.vc_stride == enc.patch_size and len(sel) == len(views):
-                    emb, tokens = enc.encode_image_and_tokens(xin, cfg.vc_stride)  # one pass for both
+                    emb, tokens = enc.encode_image_and_tokens(xin, cfg.vc_stride, grid=cfg.token_grid)  # one pass
                 if emb is None:
                     emb = enc.encode_image(xin)
                 if use_delta:
@@ -105,15 +103,16 @@ class ClipGuidance:
         if sel:
             with clock("encoder_fwd"):  # the token pass is encoder time; visibility and token lookup below
                 with self._autocast():
-                    tokens = enc.patch_tokens(xin[sel], cfg.vc_stride) if tokens is None else tokens[sel]
+                    tokens = (enc.patch_tokens(xin[sel], cfg.vc_stride, grid=cfg.token_grid) if tokens is None
+                              else tokens[sel])
                 tokens = tokens.float()
             with clock("vc_features"):
-                Vd, keep = seen.V.detach(), self.vc_vertices
+                keep = self.vc_vertices
                 index, vis = [], []
-                for i in sel:
-                    visible, uv = seen.visibility(Vd, views.cameras[i], vertices=keep)
+                for seen_all, uv_all in seen.visibility:
+                    visible, uv = seen_all[keep], uv_all[keep]
                     index.append(nearest_tokens(uv, cfg.res, enc.patch_size, cfg.vc_stride, enc.input_size,
-                                                tuple(tokens.shape[1:3])))
+                                                tuple(tokens.shape[1:3]), bins=cfg.token_grid))
                     vis.append(visible)
                 terms["view_consistency"] = view_consistency_loss(tokens, torch.stack(index), torch.stack(vis),
                                                                   list(views.vc_pairs))
@@ -130,15 +129,13 @@ class ClipGuidance:
         """Σ wₖ·ΔCLIPₖ / Σ wₖ over the targets with a direction. Text targets run text to text
         (from the base prompt); pictures run image to image, from ``--base-image`` or from the
         source's render in each view (a text base would measure CLIP's image-text gap instead)."""
-        normalize_first = self.cfg.delta_order == "normalized"
         terms, w = [], []
         for k in self._directional:
             if k < self.n_text:
                 start = self.base_emb
             else:
                 start = self.base_image_emb if self.base_image_emb is not None else src_emb
-            terms.append(delta_clip_loss(emb, src_emb, self.target_embs[k], start, eps=self.cfg.delta_softening,
-                                         normalize_first=normalize_first))
+            terms.append(delta_clip_loss(emb, src_emb, self.target_embs[k], start, eps=self.cfg.delta_softening))
             w.append(self.weights[k])
         w = torch.stack(w)
         return (w * torch.stack(terms)).sum() / w.sum()

@@ -13,7 +13,7 @@ from __future__ import annotations
 import contextlib
 import time
 from dataclasses import dataclass
-from typing import Callable, Protocol
+from typing import Protocol
 
 import torch
 
@@ -24,19 +24,18 @@ __all__ = ["Guidance", "Seen", "Clock"]
 class Seen:
     """One iteration's views of the deformed mesh, as the guidance is given them.
 
-    V : (n,3) the vertices as the cameras see them (framed), detached use only (visibility)
-    images : (b,3,H,W) the views, tone-mapped as an encoder is shown them, differentiable in V
+    images : (b,3,H,W) the views, tone-mapped as an encoder is shown them, differentiable in the vertices
     views : the iteration's ``optimize.views.Views``
-    source_images : callable () -> (b,3,H,W), the source seen from the views' source cameras
-        (rendered only when a term asks for it; no gradient)
-    visibility : callable (V, camera, vertices) -> (visible (k,) bool, uv (k,2)), the renderer's
+    source_images : (b,3,H,W) the source seen from the views' source cameras (no gradient), or
+        None when the guidance does not compare with them (``uses_source``)
+    visibility : per view of ``views.vc_views``, (visible (n,) bool, uv (n,2) pixel coordinates)
+        of every vertex (``Renderer.visibility``)
     """
 
-    V: torch.Tensor
     images: torch.Tensor
     views: object
-    source_images: Callable[[], torch.Tensor]
-    visibility: Callable
+    source_images: torch.Tensor | None
+    visibility: tuple
 
 
 class Clock:
@@ -62,12 +61,13 @@ class Guidance(Protocol):
     """Turns the views of the deformed mesh into loss terms.
 
     terms(seen, clock) -> {name: scalar tensor}, differentiable in ``seen.images``; it charges its
-    own time to ``clock``'s stages (``optimize.deformation.STAGES``). similarities : (k,) per
-    target, the last call's mean similarity of the views to it (for the log). describe() : a
-    JSON-ready dict for ``summary.json``.
+    own time to ``clock``'s stages (``optimize.deformation.STAGES``). uses_source : whether it
+    needs the source's views. similarities : (k,) per target, the last call's mean similarity of
+    the views to it (for the log). describe() : a JSON-ready dict for ``summary.json``.
     """
 
     similarities: torch.Tensor
+    uses_source: bool
 
     def terms(self, seen: Seen, clock: Clock) -> dict[str, torch.Tensor]: ...
 

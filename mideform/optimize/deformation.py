@@ -21,6 +21,7 @@ import torch
 from ..config import DeformConfig
 from ..guidance.guidance import Clock, Seen
 from ..guidance.losses import LOSS_NAMES, identity_loss, loss_weights
+from ..render.cameras import framed
 from .schedule import step_size
 from .views import Views, iteration_views
 
@@ -84,7 +85,8 @@ class Deformation:
     param : the parameterisation (``optimize.parameterization``): ``parameter``, ``vertices()``,
         ``jacobians(V)``, ``V0``, ``constraints``.
     imaging : ``render.formation.ImageFormation`` of the deformed mesh (its positions change).
-    source_imaging : ``ImageFormation`` holding the source, whose positions go in once here.
+    source_imaging : ``ImageFormation`` holding the source as the cameras see it (``framed``),
+        put in once by the run.
     guidance : a ``guidance.Guidance`` (``ClipGuidance``), on the same device.
     config : DeformConfig (lr, lr_decay, iters, recentre, the loss weights, the views' settings).
     device : "cpu" or "cuda", where every tensor of a step lives and Mitsuba renders.
@@ -100,7 +102,6 @@ class Deformation:
         self.source_extent = _half_size(self.V0)
         self.renderer = imaging.renderer  # the deformed mesh's scene (visibility, previews)
         self._V0_seen = self._framed(self.V0)
-        source_imaging.set_positions(self._V0_seen)
         self.optimizer = torch.optim.Adam([param.parameter], lr=config.lr)
         self.lr = config.lr
         self.rollbacks = 0
@@ -115,9 +116,7 @@ class Deformation:
         return self.param.vertices()
 
     def _framed(self, V: torch.Tensor) -> torch.Tensor:
-        """V (n,3) as the cameras see it: re-centred on its vertex mean with ``recentre`` (the
-        reference's; differentiable), else as it is."""
-        return V - V.mean(0) if self.cfg.recentre else V
+        return framed(V, self.cfg.recentre)
 
     def lr_at(self, t: int) -> float:
         """Step size of iteration t (see ``schedule.step_size``)."""
@@ -126,17 +125,25 @@ class Deformation:
     # --- one iteration ---------------------------------------------------------------------------
     def losses(self, V: torch.Tensor, views: Views, clock: Clock) -> dict[str, torch.Tensor]:
         """The loss terms of vertices V (n,3) seen from ``views``: {name: scalar tensor}, in
-        ``LOSS_NAMES``' order: the guidance's terms and the identity regulariser."""
+        ``LOSS_NAMES``' order: the guidance's terms and the identity regulariser.
+
+        Down the stages: the parameterisation's Jacobians, the views (and the source's, when the
+        guidance compares with them; which vertices the view-consistency views see), the
+        guidance's terms, then the identity regulariser on those Jacobians."""
         V = self._framed(V)
+        J = self.param.jacobians(V)
         with clock("render_fwd"):
             images = self.imaging.images(V, views.cameras, views.backgrounds, views.seeds, self._render_times,
                                          views.silhouette_weights)
-        seen = Seen(V, self.imaging.encoder_input(images), views, lambda: self._source_images(views),
-                    self.renderer.visibility)
-        terms = self.guidance.terms(seen, clock)
-        terms["identity"] = identity_loss(self.param.jacobians(V))
+            sources = self._source_images(views) if self.guidance.uses_source else None
+        with clock("vc_features"):
+            Vd = V.detach()
+            visibility = tuple(self.renderer.visibility(Vd, views.cameras[i]) for i in views.vc_views)
+        terms = self.guidance.terms(Seen(self.imaging.encoder_input(images), views, sources, visibility), clock)
+        terms["identity"] = identity_loss(J)
         return {k: terms[k] for k in LOSS_NAMES if k in terms} | {k: v for k, v in terms.items() if k not in LOSS_NAMES}
 
+    @torch.no_grad()
     def _source_images(self, views: Views) -> torch.Tensor:
         """The source from the views' source cameras, as the guidance is shown it (no gradient)."""
         images = self.source_imaging.images(self._V0_seen, views.source_cameras or views.cameras, views.backgrounds,

@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 __all__ = ["Camera", "sample_cameras", "fixed_cameras", "FIXED_VIEWS", "look_at", "framing_distance", "scaled", "with_key_light",
-           "FRAMED_MARGIN", "REFERENCE_ELEV_BETA", "close_view_pairs", "reference_fov"]
+           "FRAMED_MARGIN", "REFERENCE_ELEV_BETA", "close_view_pairs", "reference_fov", "framed"]
 
 
 @dataclass(frozen=True)
@@ -227,3 +227,9 @@ def close_view_pairs(elevations, azimuths, max_elev: float = 30.0, max_azim: flo
     d_el = np.abs(el[:, None] - el[None, :])
     i, j = np.nonzero(np.triu((d_az < max_azim) & (d_el < max_elev), k=1))
     return list(zip(i.tolist(), j.tolist()))
+
+
+def framed(V, recentre: bool):
+    """V (n,3) as the cameras see it: re-centred on its vertex mean with ``recentre`` (the
+    reference's, whose Poisson solve re-centres; differentiable in a torch V), else V itself."""
+    return V - V.mean(0) if recentre else V

@@ -59,10 +59,12 @@ class Renderer:
         already in use, else cpu. Images, gradients and visibility come back as torch tensors on it.
     environment : False turns the scene's random-background environment (its envmap that reads
         ``$background``) black, for backgrounds composited in screen space: it then lights nothing.
+    outward : turn the faces outwards here (``geometry.orientation.outward_faces``); False when F
+        is turned already.
     """
 
     def __init__(self, V, F, scene=None, res: int = 224, spp: int = 8, sppp: int = 1, integrator=None,
-                 vertex_colors=None, device: str | None = None, environment: bool = True):
+                 vertex_colors=None, device: str | None = None, environment: bool = True, outward: bool = True):
         self.mi = mi = mitsuba(device)
         import drjit as dr
 
@@ -77,7 +79,8 @@ class Renderer:
         check_scene_xml(self.scene_path)
         V = np.asarray(V, dtype=np.float32)
         # faces turned outwards: the projective integrator's silhouette gradients depend on it
-        F = outward_faces(V, F).astype(np.uint32)
+        # (outward=False: the caller turned them already, as a run does once for its scenes)
+        F = (outward_faces(V, F) if outward else np.asarray(F)).astype(np.uint32)
         self.n_verts = len(V)
         with tempfile.TemporaryDirectory(prefix="mideform-") as tmp:
             ply = os.path.join(tmp, "mesh.ply")
@@ -259,8 +262,10 @@ class Renderer:
         V : (n,3) float tensor or array (put in the scene unless it holds them already);
         vertices : (k,) int64 indices of the vertices to test (None: all).
         Returns (visible (k,) bool, uv (k,2) float32 pixel coordinates, x right / y down), torch
-        tensors on this renderer's device. A vertex is visible, as in the reference, when one of its
-        faces is seen at a pixel centre (``seen_faces``), and it projects inside the image.
+        tensors on this renderer's device. A vertex is visible when one of its faces is seen at a pixel
+        centre (``seen_faces``; the reference's rule, from its rasteriser's face IDs) and it projects
+        inside the image. The reference gives a vertex seen but off the image in x coordinate 224
+        (column 26, which wraps into the next row's token); here it is not seen.
         """
         V = torch.as_tensor(V)
         self.set_positions(V)

@@ -6,13 +6,16 @@ given them all.
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 
+from ..geometry.orientation import outward_faces
 from ..guidance.clip_guidance import ClipGuidance
 from ..optimize.constraints import Constraints
 from ..optimize.deformation import Deformation, encoder_precision
 from ..optimize.parameterization import make_parameterization
 from ..render.backend import resolve_device
+from ..render.cameras import framed
 from ..render.formation import ImageFormation
 
 __all__ = ["assemble"]
@@ -32,10 +35,12 @@ def assemble(V, F, config, encoder, constraints: Constraints | None = None, imag
     """
     name = device or resolve_device(config.device)[0]
     precision = encoder_precision(config.precision, name)
+    F_out = outward_faces(np.asarray(V, dtype=np.float32), F)  # for the scenes: silhouette gradients need it
     param = make_parameterization(config.param, V, F, constraints, device=torch.device(name))
     kw = dict(scene=config.scene, res=config.res, spp=config.spp, sppp=config.sppp, device=name,
-              background=config.background, tone=config.tone)
-    imaging = ImageFormation(V, F, **kw)
-    source_imaging = ImageFormation(V, F, **kw)  # the source in scenes of its own: its positions go in once
+              background=config.background, tone=config.tone, outward=False)
+    imaging = ImageFormation(V, F_out, **kw)
+    source_imaging = ImageFormation(V, F_out, **kw)  # the source in scenes of its own: its positions go in once
+    source_imaging.set_positions(framed(param.V0, config.recentre))
     guidance = ClipGuidance(encoder, config, len(V), images, precision, name)
     return Deformation(param, imaging, source_imaging, guidance, config, name, precision)

@@ -54,12 +54,16 @@ def prepare_out(out: Path, identity: dict, resume: bool) -> bool:
 
 
 _RESUMABLE_CHANGES = ("device", "deterministic", "allow_intersections")
+# settings this version no longer has, at the one value it still computes: a run made with it resumes
+_REMOVED = {"delta_order": "reference"}
 
 
 def _comparable(config: dict) -> dict:
     """A config as config.json holds it (lists, not tuples; one prompt as a list of one), less
     what a resumed run may change: the device (another machine), --deterministic and
-    --allow-intersections (how it runs and what it writes, not what it optimises)."""
+    --allow-intersections (how it runs and what it writes, not what it optimises), and a removed
+    setting at the value this version computes (``_REMOVED``)."""
+    config = {k: v for k, v in config.items() if not (k in _REMOVED and v == _REMOVED[k])}
     try:
         config = DeformConfig(**config).to_dict()
     except TypeError:  # a setting this version does not know: compared as it is

@@ -47,19 +47,21 @@ class Encoder(torch.nn.Module, metaclass=abc.ABCMeta):
         """Embed images (b, 3, H, W) float in [0, 1]: (b, d), not normalised, differentiable in images."""
 
     @abc.abstractmethod
-    def patch_tokens(self, images: torch.Tensor, stride: int, block: int = -1) -> torch.Tensor:
+    def patch_tokens(self, images: torch.Tensor, stride: int, block: int = -1, grid: str = "exact") -> torch.Tensor:
         """Per-patch tokens (b, h, w, c) of transformer block ``block`` with the patch stride reduced to ``stride``.
 
         ``h = (input_size - patch_size) // stride + 1`` (likewise w). Differentiable in images.
+        grid : how the position embedding reaches the denser grid: "exact" (resized to (h, w)) or
+        "reference" (TextDeformer's scale factor, ``interpolate_pos_embed``).
         """
 
-    def encode_image_and_tokens(self, images: torch.Tensor, stride: int, block: int = -1):
+    def encode_image_and_tokens(self, images: torch.Tensor, stride: int, block: int = -1, grid: str = "exact"):
         """(embedding (b, d) or None, tokens (b, h, w, c)); the embedding only for stride == patch_size.
 
         Encoders that can do both in one pass override this; the default makes two calls.
         """
         emb = self.encode_image(images) if stride == self.patch_size else None
-        return emb, self.patch_tokens(images, stride, block)
+        return emb, self.patch_tokens(images, stride, block, grid)
 
     @abc.abstractmethod
     def count_tokens(self, prompt: str) -> int:

@@ -147,23 +147,24 @@ class ClipEncoder(Encoder):
         """Embed images (b, 3, H, W) float in [0, 1]: (b, embed_dim), not normalised, differentiable in images."""
         return self.model.encode_image(self.preprocess(images))
 
-    def patch_tokens(self, images: torch.Tensor, stride: int, block: int = -1) -> torch.Tensor:
+    def patch_tokens(self, images: torch.Tensor, stride: int, block: int = -1, grid: str = "exact") -> torch.Tensor:
         """Tokens (b, h, w, token_dim) of resblock ``block`` for patches taken every ``stride`` pixels.
 
         images : (b, 3, H, W) float in [0, 1], resized to input_size S first.
         stride : 1 <= stride <= patch_size P; h = w = (S - P) // stride + 1 (stride = P is the model's own grid).
         block : index into the transformer's resblocks, negative from the end (-1: the last).
+        grid : "exact" or "reference", how the position embedding is resampled (``interpolate_pos_embed``).
         The class token is dropped; no ln_post. Differentiable in images.
         """
-        return self._replay(images, stride, block, embed=False)[1]
+        return self._replay(images, stride, block, embed=False, grid=grid)[1]
 
-    def encode_image_and_tokens(self, images: torch.Tensor, stride: int, block: int = -1):
+    def encode_image_and_tokens(self, images: torch.Tensor, stride: int, block: int = -1, grid: str = "exact"):
         """One pass for both: (embedding (b, d) or None, tokens (b, h, w, token_dim)).
 
         The embedding is the model's own (as ``encode_image``) and is returned only for
         ``stride == patch_size``: with a reduced stride the class token sees another grid.
         """
-        return self._replay(images, stride, block, embed=stride == self.patch_size)
+        return self._replay(images, stride, block, embed=stride == self.patch_size, grid=grid)
 
     def check_stride(self, stride: int) -> None:
         """Any int in 1..patch_size; with a convolutional stem (the bundled model) patch_size / 2^k."""
@@ -171,7 +172,7 @@ class ClipEncoder(Encoder):
         if isinstance(self.model.visual.conv1, ConvStem):
             self.model.visual.conv1.check_stride(stride)
 
-    def _replay(self, images, stride, block, embed):
+    def _replay(self, images, stride, block, embed, grid="exact"):
         self.check_stride(stride)
         if isinstance(block, bool) or not isinstance(block, int) or not -self.n_blocks <= block < self.n_blocks:
             raise EncoderError(
@@ -189,7 +190,8 @@ class ClipEncoder(Encoder):
         n_images, width, h, w = x.shape
         x = x.flatten(2).transpose(1, 2)  # (b, h*w, width)
         cls = visual.class_embedding.to(x.dtype).expand(n_images, 1, width)
-        pos = interpolate_pos_embed(visual.positional_embedding, visual.grid_size, (h, w)).to(x.dtype)
+        pos = interpolate_pos_embed(visual.positional_embedding, visual.grid_size, (h, w),
+                                    reference=grid == "reference").to(x.dtype)
         x = torch.cat([cls, x], dim=1) + pos
         # patch_dropout is left out: it is the identity in eval mode and would drop grid positions.
         x = visual.ln_pre(x)
@@ -229,20 +231,32 @@ class ClipEncoder(Encoder):
 
 
 def interpolate_pos_embed(
-    pos_embed: torch.Tensor, grid: tuple[int, int], new_grid: tuple[int, int]
+    pos_embed: torch.Tensor, grid: tuple[int, int], new_grid: tuple[int, int], reference: bool = False
 ) -> torch.Tensor:
     """Resample a ViT positional embedding to another patch grid; the class-token row is kept.
 
     pos_embed : (1 + gh*gw, c) float, class token first, then the patch grid row-major.
     grid : (gh, gw); new_grid : (h, w). Returns (1 + h*w, c), bicubic (align_corners=False),
     differentiable. Written here because open_clip's ``resize_pos_embed`` works on state dicts in place.
+
+    reference : TextDeformer's resampling (``utilities/clip_spatial.py``): the scale factor
+    ((h + 0.1)/gh, (w + 0.1)/gw) with ``recompute_scale_factor=False``, so that the source
+    coordinate of output cell i is (i + ½)·gh/(h + 0.1) − ½ rather than (i + ½)·gh/h − ½ (25.1/7
+    against 25/7 for B/32 at stride 8: up to 0.027 source cells at the far edge); the embedding as it
+    is when the grid does not change.
     """
     (gh, gw), (h, w) = grid, new_grid
     n_rows, channels = pos_embed.shape
     if n_rows != 1 + gh * gw:
         raise ValueError(f"pos_embed has {n_rows} rows, expected 1 + {gh}*{gw} = {1 + gh * gw}")
+    if reference and (h, w) == (gh, gw):
+        return pos_embed
     patches = pos_embed[1:].reshape(1, gh, gw, channels).permute(0, 3, 1, 2)
-    patches = F.interpolate(patches, size=(h, w), mode="bicubic", align_corners=False)
+    if reference:
+        patches = F.interpolate(patches, scale_factor=((h + 0.1) / gh, (w + 0.1) / gw), mode="bicubic",
+                                align_corners=False, recompute_scale_factor=False)
+    else:
+        patches = F.interpolate(patches, size=(h, w), mode="bicubic", align_corners=False)
     return torch.cat([pos_embed[:1], patches.permute(0, 2, 3, 1).reshape(h * w, channels)])
 
 
