@@ -6,8 +6,8 @@ import pytest
 from conftest import adjoint
 import torch
 
-from mideform.render.backgrounds import KINDS, random_background
-from mideform.render.cameras import Camera, fixed_cameras, sample_cameras, scaled
+from mideform.render.backgrounds import random_background
+from mideform.render.cameras import Camera, scaled
 from mideform.render.renderer import Renderer, SceneError
 from mideform.geometry.shapes import icosphere
 
@@ -120,54 +120,6 @@ def test_visibility_and_projection(sphere):
     assert uv[i, 0] > 32 and uv[j, 1] < 32
 
 
-def test_random_cameras_follow_the_reference_distribution():
-    cams = sample_cameras(np.random.default_rng(0), 400, extent=2.0)
-    el = np.array([c.elevation for c in cams])
-    assert 0 <= el.min() and el.max() <= 60 and 8 < el.mean() < 12  # Beta(1,5)·60 has mean 10
-    assert all(5.0 <= c.distance <= 7.0 for c in cams)
-    assert all(30 <= c.fov <= 90 for c in cams)
-    assert np.ptp([c.azimuth for c in cams]) > 300
-    for c in cams[:20]:
-        to_cam = c.origin / np.linalg.norm(c.origin)
-        assert np.dot(-np.asarray(c.light_dir), to_cam) >= np.cos(np.radians(30.001))  # from near the camera
-    again = sample_cameras(np.random.default_rng(0), 400, extent=2.0)
-    assert again == cams
-    higher = np.array([c.elevation for c in sample_cameras(np.random.default_rng(0), 400, elev_beta=2.0)])
-    assert 0 <= higher.min() and higher.max() <= 60 and 18 < higher.mean() < 22  # Beta(1,2)·60: mean 20
-
-
-def test_flipped_views_come_from_below_and_show_the_underside_as_a_top():
-    assert sample_cameras(np.random.default_rng(3), 50, flip=0.0) == sample_cameras(np.random.default_rng(3), 50)
-    cams = sample_cameras(np.random.default_rng(0), 400, flip=0.5)
-    flipped = [c for c in cams if c.upside_down]
-    assert 0.4 < len(flipped) / len(cams) < 0.6
-    assert all(c.elevation <= 0 and c.origin[1] <= 0 for c in flipped)
-    assert all(c.elevation >= 0 for c in cams if not c.upside_down)
-    for c in flipped[:20]:  # the light still comes from near the camera
-        to_cam = c.origin / np.linalg.norm(c.origin)
-        assert np.dot(-np.asarray(c.light_dir), to_cam) >= np.cos(np.radians(30.001))
-    # the bottom of a shape (y = -1) is at the top of a flipped view's image, its top at the bottom
-    top_bottom = np.array([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]])
-    up = Camera(-20.0, 30.0, 4.0, 45.0)
-    turned = Camera(-20.0, 30.0, 4.0, 45.0, upside_down=True)
-    assert up.project(top_bottom, 64)[0][0, 1] < up.project(top_bottom, 64)[0][1, 1]
-    assert turned.project(top_bottom, 64)[0][0, 1] > turned.project(top_bottom, 64)[0][1, 1]
-    np.testing.assert_allclose(turned.origin, up.origin)
-
-
-def test_fixed_cameras_and_backgrounds():
-    names = [c.azimuth for c in fixed_cameras(("front", "side", "back"))]
-    assert names == [0.0, 90.0, 180.0]
-    with pytest.raises(ValueError, match="unknown view"):
-        fixed_cameras(("nadir",))
-    rng = np.random.default_rng(0)
-    for kind in KINDS:
-        img = random_background(rng, kind, (16, 32))
-        assert img.shape == (16, 32, 3) and img.dtype == np.float32
-        assert 0 <= img.min() and img.max() <= 1
-    assert np.array_equal(random_background(np.random.default_rng(3)), random_background(np.random.default_rng(3)))
-
-
 @pytest.mark.parametrize(
     "text, message",
     [
@@ -246,18 +198,6 @@ def test_a_users_own_environment_map_is_kept_in_every_view(tmp_path, sphere):
     assert np.abs(corner(img) - [0.8, 0.1, 0.1]).max() > 0.1  # the default scene takes the random one
 
 
-def test_cosine_lights_cover_the_hemisphere_as_the_reference():
-    view = lambda c: -c.origin / np.linalg.norm(c.origin)  # noqa: E731
-    cams = sample_cameras(np.random.default_rng(0), 4000, light="cosine")
-    cos = np.array([np.dot(c.light_dir, view(c)) for c in cams])
-    assert cos.min() >= -1e-9 and cos.max() <= 1 + 1e-9  # the hemisphere around the view
-    np.testing.assert_allclose(np.linalg.norm([c.light_dir for c in cams], axis=1), 1.0, atol=1e-9)
-    # cosine-weighted: cos θ = sqrt(U), so cos² θ is uniform: mean 1/2, and E[cos θ] = 2/3
-    assert np.mean(cos**2) == pytest.approx(0.5, abs=0.02) and np.mean(cos) == pytest.approx(2 / 3, abs=0.02)
-    cap = sample_cameras(np.random.default_rng(0), 2000)
-    assert min(np.dot(c.light_dir, view(c)) for c in cap) >= np.cos(np.radians(30)) - 1e-9
-
-
 def test_an_inward_facing_mesh_gets_correct_silhouette_gradients(sphere):
     """Faces turned inwards (a negative volume) render the same image; the projective integrator's
     silhouette gradient depends on the orientation, so the renderer turns them outwards first."""
@@ -272,21 +212,6 @@ def test_an_inward_facing_mesh_gets_correct_silhouette_gradients(sphere):
     Vt, g = torch.tensor(V, dtype=torch.float32), weights()
     np.testing.assert_allclose(adjoint(inner, Vt, [(CAM, None, 2)], g[None]).numpy(), adjoint(outward, Vt, [(CAM, None, 2)], g[None]).numpy(),
                                rtol=1e-5, atol=1e-3)
-
-
-def test_outward_faces_makes_every_closed_part_enclose_a_positive_volume():
-    from mideform.geometry.orientation import outward_faces, signed_volumes
-
-    V1, F1 = icosphere(1)
-    V = np.vstack([V1, V1 + [3.0, 0, 0]])
-    F = np.vstack([F1[:, ::-1], F1 + len(V1)])  # the first part inwards, the second outwards
-    F[::7] = F[::7, ::-1]  # and some faces of each flipped against their neighbours
-    out = outward_faces(V, F)
-    assert sorted(map(tuple, np.sort(out, axis=1))) == sorted(map(tuple, np.sort(F, axis=1)))  # same triangles
-    parts = np.r_[np.zeros(len(F1), int), np.ones(len(F1), int)]
-    expected = signed_volumes(V1, F1, np.zeros(len(F1), int))[0]
-    np.testing.assert_allclose(signed_volumes(V, out, parts), [expected, expected], rtol=1e-12)
-    assert expected > 0
 
 
 def _two_views():

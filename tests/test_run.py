@@ -365,6 +365,20 @@ def test_a_run_made_before_a_setting_existed_resumes(tmp_path, mesh_with_unrefer
         deform(mesh_with_unreferenced, "a cube", None, out, images=False, resume=True, light_spread=10.0, **TINY)
 
 
+def test_a_run_made_with_a_removed_setting_resumes_at_the_value_still_computed(tmp_path, mesh_with_unreferenced):
+    out = tmp_path / "old"
+    deform(mesh_with_unreferenced, "a cube", None, out, images=False, **TINY)
+    run_file = out / "config.json"
+    made = json.loads(run_file.read_text())
+    made["config"]["delta_order"] = "reference"  # as written by a version that had --delta-order
+    run_file.write_text(json.dumps(made))
+    assert deform(mesh_with_unreferenced, "a cube", None, out, images=False, resume=True, **TINY)["iterations_done"] == 4
+    made["config"]["delta_order"] = "normalized"  # another objective than this version computes: refused
+    run_file.write_text(json.dumps(made))
+    with pytest.raises(RunError, match="delta_order"):
+        deform(mesh_with_unreferenced, "a cube", None, out, images=False, resume=True, **TINY)
+
+
 def test_paper_preset_without_clip_weights_is_refused_unless_an_encoder_is_given(capsys, tmp_path,
                                                                                  mesh_with_unreferenced, monkeypatch):
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
