@@ -4,7 +4,7 @@ The result is written in the input's format where mideform can write it back int
 file (an OBJ's text, a glTF's document and buffers: ``result_name``), else as OBJ; best_*.obj and
 snapshots are OBJ (for a glTF input, of the welded triangles: ``LoadedMesh.V_file``).
 
-All writes go through ``mideform.atomic``, so a killed run never leaves a broken file.
+All writes go through ``mideform.io.atomic``, so a killed run never leaves a broken file.
 """
 from __future__ import annotations
 
