@@ -89,12 +89,45 @@ def test_a_new_crossing_far_away_is_moved_back_there_and_only_there():
 def test_strength_field_is_one_away_from_the_sites_and_sigma_at_them():
     V0, F = scene()
     seeds = [np.arange(2 * N, 2 * N + 5)]
-    W = site_weights(V0, F, seeds, radius=0.3)
-    assert W.shape == (1, len(V0)) and np.all(W[0, seeds[0]] == 1.0) and np.all(W[0, : 2 * N] == 0.0)
-    s = strength_field(W, [0.25], F, "vertices", s_max=2.0)
+    (idx, w), = site_weights(V0, F, seeds, radius=0.3)
+    assert set(seeds[0]) <= set(idx) and np.all(w[np.isin(idx, seeds[0])] == 1.0) and np.all((0 < w) & (w <= 1))
+    assert not np.isin(idx, np.arange(2 * N)).any()  # other parts are not reached along the edges
+    sites = [(idx, w)]
+    s = strength_field(sites, [0.25], F, "vertices", s_max=2.0)
     assert np.all(s[seeds[0]] == 0.5) and np.all(s[: 2 * N] == 2.0) and np.all((0.5 <= s) & (s <= 2.0))
-    s_f = strength_field(W, [0.25], F, "faces", s_max=2.0)
+    s_f = strength_field(sites, [0.25], F, "faces", s_max=2.0)
     assert s_f.shape == (len(F),) and np.all(s_f[faces_of(0)] == 2.0)
+    np.testing.assert_allclose(s_f, s[F].mean(axis=1))  # a face: the mean of its corners' strengths
+    with pytest.raises(ValueError, match="radius"):
+        site_weights(V0, F, seeds, radius=0.0)
+
+
+def test_an_edge_two_faces_use_is_counted_once_in_the_distances():
+    """Two triangles on one edge, one turned against the other: the edge (0, 1) is walked the same
+    way by both, and must still be one edge of length 1, not two summed."""
+    V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0]])
+    F = np.array([[0, 1, 2], [0, 1, 3]])
+    (idx, w), = site_weights(V, F, [np.array([0])], radius=2.0)
+    x = 1 / 2.0
+    assert w[list(idx).index(1)] == pytest.approx(1 - x * x * (3 - 2 * x))
+
+
+def test_a_seam_of_an_unwelded_file_is_not_an_intersection_and_hides_no_new_one():
+    """A plate made of two halves whose shared edge has its vertices twice (a seam), and a triangle
+    pushed through it next to the seam: the seam's faces touch but do not cross, so the source has
+    no intersection and the crossing is new, moved back as for a welded plate."""
+    plate = np.array([[-1, -1, 0], [0, -1, 0], [0, 1, 0], [-1, 1, 0],    # left half
+                      [0, -1, 0], [1, -1, 0], [1, 1, 0], [0, 1, 0]], float)  # right half, its own seam copies
+    PF = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
+    tri = np.array([[0.2, 0.1, 0.3], [0.4, 0.1, 0.8], [0.3, 0.3, 0.8]])
+    V0 = np.vstack([plate, tri])
+    F = np.vstack([PF, [[8, 9, 10]]])
+    assert intersecting_pairs(V0, F).shape == (0, 2)  # the seam's faces share the edge's positions
+    V1 = V0.copy()
+    V1[8:, 2] -= 0.6  # the triangle's lowest corner 0.3 below the plate
+    found = back_off(line(V0, V1), F, V0, "vertices")
+    assert found.before.new_count == 1 and found.mode in ("local", "global")
+    assert len(intersecting_pairs(found.V, F)) == 0 and found.s < 0.5
 
 
 def bumped(V, F):

@@ -147,6 +147,14 @@ def test_quality_table_renders_the_results_file(quality):
     assert lines[5] == "Made by `python benchmarks/quality.py --seeds 0 1 2` (mideform 9.9, seeds 0 1 2)."
 
 
+def test_a_run_moved_back_locally_is_shown_with_what_it_kept(quality):
+    local = {"s": 0.41, "mode": "local", "full_strength_share": 0.96, "kept": 0.93, "new_pairs_before": 12}
+    runs = [_record(0, 1.0, 0.0, _gis(2, 2.0, 1.0, 0.5), intersections=local)]
+    row = quality.result_row("tall", "a tall sphere", "height/width", "height_width", runs, before=1.0)
+    line = quality.quality_table({"rows": [row]}).splitlines()[2]
+    assert "seed 0: local, 96 % of faces at 1, kept 0.93 (lowest 0.410)" in line
+
+
 @pytest.mark.slow
 def test_the_benchmark_writes_its_results_file(quality, tmp_path):
     results = quality.main(["--iters", "2", "--seeds", "0", "--only", "tall", "--out", str(tmp_path / "runs"),

@@ -5,26 +5,27 @@ A result may cross itself where its source did not. ``back_off`` keeps the edit 
 1. The result (strength ``s_max``) is checked; its new intersections (``find_intersections``:
    ones that touch none of the source's own) are what must go. None: the result is kept.
 2. Around each new intersection a *site* is drawn: the vertices within geodesic distance R of its
-   faces (Dijkstra along the edges of the source), with a weight w = 1 − smoothstep(d / R), 1 on
-   the intersection and 0 from R on. R is ``radius`` of the box diagonal, and at least twice the
+   faces and their one ring (Dijkstra along the edges of the source), with a weight
+   w = 1 − smoothstep(d / R), 1 there and 0 from R on. R is ``radius`` of the box diagonal, and at least twice the
    largest displacement of the intersection's vertices: the falloff's steepest slope, 1.5 / R,
    times that displacement stays under 1, so holding the intersection back does not fold the
    faces around it. Sites that share a face are one site. With a mirror map the sites are
    mirrored too, so that a symmetric edit stays symmetric.
 3. Each site k has a local strength σ_k in [0, 1]; the strength of a vertex is
-   s_v = s_max · Π_k (1 − (1 − σ_k) w_k(v)), of a face the mean over its corners' weights. The
+   s_v = s_max · Π_k (1 − (1 − σ_k) w_k(v)), of a face the mean of its corners' strengths. The
    caller's ``vertices_at`` turns that field into a mesh: J₀ + s_f (J − J₀), solved, for
    Jacobians; V₀ + s_v D for vertex offsets. Far from every site s = s_max exactly.
 4. Every σ_k is searched at once, each on its own: σ = 0 is checked first (the sites at their
    source strength), then a scan down from 1 in ``coarse`` steps and a bisection to ``tol``, one
    check per probe for all the sites. A new intersection in a probe belongs to the site whose
    faces it touches; one that touches no site makes every site dirty (the solve is global).
-5. The mesh at the σ found is checked once more. If it is clean it is the answer; else R doubles
-   (``growth``), and when no R clears it, the global search of today (``backtrack``: one strength
-   for the whole mesh on the line from the source) is the fallback.
+5. The mesh at the σ found is checked once more, and that very mesh is returned. If it is not
+   clean R doubles (``growth``), and when no R clears it, the global search of today
+   (``backtrack``: one strength for the whole mesh on the line from the source) is the fallback; at
+   strength 0 the source itself is returned.
 
-Every verdict is on the mesh as it will be written (``as_written``). ``V`` is (n,3) float, ``F``
-(m,3) int.
+Every verdict is on the mesh as it will be written (``as_written``), with vertices at one position
+taken as one (``welded_faces``). ``V`` is (n,3) float, ``F`` (m,3) int.
 """
 from __future__ import annotations
 
@@ -35,7 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from .intersections import Intersections, _near, find_intersections, intersecting_pairs, pairs_not_in
+from .intersections import Intersections, _near, find_intersections, intersecting_pairs, pairs_not_in, welded_faces
 from .line_search import backtrack
 
 __all__ = ["back_off", "Backoff", "strength_field", "site_weights", "RADIUS", "GROWTH"]
@@ -50,15 +51,18 @@ class Backoff:
 
     Attributes
     ----------
-    V : (n,3) float64, the mesh to write (unit frame, the caller's vertex order)
+    V : (n,3) float64, the mesh to write (unit frame, the caller's vertex order): the one checked
     strength : float or (m,) / (n,) float64, the strength of each face or vertex (a float when
-        one strength holds everywhere: ``mode`` "clean", "global" or "allowed")
-    mode : "clean" (the result added none), "local", "global" (the fallback), "allowed"
+        one strength holds everywhere: ``mode`` "clean" or "global")
+    mode : "clean" (the result added none), "local", "global" (the fallback)
     s_max : float, the strength asked for
     s : float, the lowest strength written anywhere
-    s_dirty : float or None, a checked strength just above ``s`` where it crossed itself
+    s_dirty : float or None, a checked strength above ``s`` where it crossed itself (the local
+        search's: the lowest site's)
     before : Intersections of the mesh at ``s_max``
-    new_pairs_before : int, its crossing pairs that the source does not have (a set difference)
+    after : Intersections of the mesh written (none of them new)
+    new_pairs_before, new_pairs_after : int, crossing pairs the source does not have (a set
+        difference) at ``s_max`` and in the mesh written (the source's own intersections moved)
     kept : float, |V − V₀| / |V_raw − V₀| (Frobenius): how much of the edit is kept
     full : float, the share of faces at full strength
     radius : float or None, the largest falloff radius of the sites (unit frame) when local
@@ -73,7 +77,9 @@ class Backoff:
     s: float
     s_dirty: float | None
     before: Intersections
+    after: Intersections
     new_pairs_before: int
+    new_pairs_after: int
     kept: float
     full: float
     radius: float | None = None
@@ -81,47 +87,52 @@ class Backoff:
     where: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
-        """JSON-ready: the strengths, today's pair counts, the new intersections, what was kept."""
+        """JSON-ready: the strengths, the pair counts, the new intersections, what was kept."""
         return {"s": self.s, "s_max": self.s_max, "s_dirty": self.s_dirty, "mode": self.mode,
-                "new_pairs_before": self.new_pairs_before, "new_pairs_after": 0 if self.mode != "allowed" else
-                self.new_pairs_before, "source_pairs": int(len(self.before.source_pairs)),
-                "new_intersections": self.where or self.before.summary(), "full_strength_share": round(self.full, 6),
+                "new_pairs_before": self.new_pairs_before, "new_pairs_after": self.new_pairs_after,
+                "source_pairs": int(len(self.before.source_pairs)),
+                "new_intersections": self.where or self.before.summary(),
+                "new_intersections_after": self.after.new_count, "full_strength_share": round(self.full, 6),
                 "lowest_strength": self.s, "kept": round(self.kept, 6), "radius": self.radius,
-                "checks": len(self.checked), "allowed": self.mode == "allowed"}
+                "checks": len(self.checked), "allowed": False}
 
 
-def site_weights(V, F, seeds: list[np.ndarray], radius) -> np.ndarray:
-    """(k,n) float64: per site, w = 1 − smoothstep(d / radius), d the edge-path distance to its seeds.
+def site_weights(V, F, seeds: list[np.ndarray], radius) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per site, the vertices it reaches and their weights w = 1 − smoothstep(d / radius), d the
+    edge-path distance to the site's seeds (0 < w <= 1; every other vertex has w = 0).
 
     V : (n,3) float; F : (m,3) int; seeds : k arrays of vertex indices; radius : > 0, one for all
-    sites or (k,) one each.
+    sites or (k,) one each. Returns k pairs (indices (j,) int64, weights (j,) float64).
     """
-    radii = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(seeds),))
     V, F = np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)
-    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    radii = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(seeds),))
+    if not (np.isfinite(radii).all() and (radii > 0).all()):
+        raise ValueError(f"radius={radius}: give distances > 0")
+    E = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)  # each edge once
     length = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
     graph = sp.csr_matrix((np.maximum(length, 1e-300), (E[:, 0], E[:, 1])), shape=(len(V), len(V)))
-    W = np.zeros((len(seeds), len(V)))
-    for k, (s, r) in enumerate(zip(seeds, radii)):
+    out = []
+    for s, r in zip(seeds, radii):
         d = dijkstra(graph, directed=False, indices=np.unique(s), limit=r, min_only=True)
-        x = np.clip(d / r, 0.0, 1.0)
-        W[k] = np.where(np.isfinite(d), 1.0 - x * x * (3.0 - 2.0 * x), 0.0)
-    return W
+        reached = np.flatnonzero(d < r)
+        x = d[reached] / r
+        out.append((reached, 1.0 - x * x * (3.0 - 2.0 * x)))
+    return out
 
 
-def strength_field(W: np.ndarray, sigma, F, domain: str, s_max: float = 1.0) -> np.ndarray:
-    """The strength of each vertex or face for site weights W (k,n) and local strengths σ (k,).
+def strength_field(sites, sigma, F, domain: str, s_max: float = 1.0, n_verts: int | None = None) -> np.ndarray:
+    """The strength of each vertex or face for the sites' weights (``site_weights``) and local strengths σ (k,).
 
-    s_v = s_max · Π_k (1 − (1 − σ_k) W_kv); a face takes the mean of its corners' factors.
-    domain : "vertices" -> (n,), "faces" -> (m,) for F (m,3).
+    s_v = s_max · Π_k (1 − (1 − σ_k) w_kv); a face takes the mean of its corners' strengths.
+    domain : "vertices" -> (n,), "faces" -> (m,) for F (m,3); n_verts : n (default: F's count).
     """
-    sigma = np.asarray(sigma, dtype=np.float64).reshape(-1, 1)
-    factor = np.prod(1.0 - (1.0 - sigma) * W, axis=0) if len(W) else np.ones(W.shape[1])
-    if domain == "vertices":
-        return s_max * factor
-    if domain == "faces":
-        return s_max * factor[np.asarray(F)].mean(axis=1)
-    raise ValueError(f"domain={domain!r}: choose 'vertices' or 'faces'")
+    F = np.asarray(F)
+    if domain not in ("vertices", "faces"):
+        raise ValueError(f"domain={domain!r}: choose 'vertices' or 'faces'")
+    factor = np.ones(int(n_verts) if n_verts is not None else int(F.max()) + 1 if F.size else 0)
+    for (idx, w), s in zip(sites, np.asarray(sigma, dtype=np.float64).reshape(-1)):
+        factor[idx] *= 1.0 - (1.0 - s) * w
+    return s_max * (factor if domain == "vertices" else factor[F].mean(axis=1))
 
 
 def back_off(vertices_at: Callable, F, V_source, domain: str, s_max: float = 1.0, tol: float = 1 / 64,
@@ -135,7 +146,7 @@ def back_off(vertices_at: Callable, F, V_source, domain: str, s_max: float = 1.0
         The mesh at a strength: a float (one strength everywhere, 0 the source, ``s_max`` the
         result) or an array over ``domain`` ((m,) per face or (n,) per vertex).
     F : (m,3) int array, the faces, indexing V_source (distances and the strength field)
-    V_source : (n,3) float array, the source (unit frame)
+    V_source : (n,3) float array, the source (unit frame); returned itself at strength 0
     domain : "faces" (Jacobians) or "vertices" (vertex offsets, or any line V₀ + s (V − V₀))
     s_max, tol, coarse : as ``backtrack``; tol is a fraction of ``s_max`` here too
     as_written : callable (n,3) -> (n',3), the mesh as its file will hold it (default: as is)
@@ -149,92 +160,111 @@ def back_off(vertices_at: Callable, F, V_source, domain: str, s_max: float = 1.0
     -------
     Backoff
     """
-    s_max, tol = float(s_max), float(tol)
+    s_max, tol, coarse = float(s_max), float(tol), int(coarse)
     if domain not in ("faces", "vertices"):
         raise ValueError(f"domain={domain!r}: choose 'vertices' or 'faces'")
     if not (np.isfinite(s_max) and s_max > 0):
         raise ValueError(f"s_max={s_max}: the strength to check must be a finite number > 0")
     if not 0 < tol <= 1:
         raise ValueError(f"tol={tol}: give a fraction of s_max in (0, 1], e.g. 1/64")
+    if coarse < 1 or not (np.isfinite(radius) and radius > 0) or not growth:
+        raise ValueError(f"coarse={coarse}, radius={radius}, growth={growth}: need coarse >= 1, radius > 0, a growth")
     F = np.ascontiguousarray(F, dtype=np.int64)
     F_check = F if F_check is None else np.ascontiguousarray(F_check, dtype=np.int64)
     V0 = np.asarray(V_source, dtype=np.float64)
     written = as_written if as_written is not None else (lambda X: np.asarray(X, dtype=np.float64))
     W0 = np.asarray(written(V0), dtype=np.float64)
     source = intersecting_pairs(W0, F_check) if source_pairs is None else np.asarray(source_pairs).reshape(-1, 2)
-    near = _near(F_check, len(W0))
+    F_link = welded_faces(W0, F_check)  # rings over the source's seams
+    near = _near(F_link, len(W0))
     checked: list = []
 
-    def check(strength, label) -> Intersections:
-        found = find_intersections(np.asarray(written(np.asarray(vertices_at(strength), dtype=np.float64))),
-                                   F_check, source, near)
+    def check_mesh(V, label) -> Intersections:
+        found = find_intersections(np.asarray(written(V), dtype=np.float64), F_check, source, near, F_link)
         checked.append((label, int(len(found.new_pairs()))))
         return found
 
-    V_raw = np.asarray(vertices_at(s_max), dtype=np.float64)
-    before = check(s_max, s_max)
-    new_before = int(len(pairs_not_in(before.pairs, source)))
+    def check(strength, label) -> Intersections:
+        return check_mesh(np.asarray(vertices_at(strength), dtype=np.float64), label)
 
+    V_raw = np.asarray(vertices_at(s_max), dtype=np.float64)
+    before = check_mesh(V_raw, s_max)
     where = before.summary(written(V_raw), F_check)
 
-    def done(V, strength, mode, s, s_dirty, R=None) -> Backoff:
-        return Backoff(V, strength, mode, s_max, float(s), s_dirty, before, new_before, _kept(V, V_raw, V0),
-                       _full_share(strength, F, domain, s_max), R, checked, where)
+    def done(V, after, strength, mode, s, s_dirty, R=None) -> Backoff:
+        return Backoff(V, strength, mode, s_max, float(s), s_dirty, before, after,
+                       int(len(pairs_not_in(before.pairs, source))), int(len(pairs_not_in(after.pairs, source))),
+                       _kept(V, V_raw, V0), _full_share(strength, F, domain, s_max), R, checked, where)
 
     if before.new_count == 0:
-        return done(V_raw, s_max, "clean", s_max, None)
+        return done(V_raw, before, s_max, "clean", s_max, None)
     diagonal = float(np.linalg.norm(V0.max(axis=0) - V0.min(axis=0))) or 1.0
-    seeds = [np.unique(F[before.faces(g)]) for g in before.new_groups()]
+    ring = _near(F, len(V0))  # a site holds the intersection's faces and their one ring at full weight
+    seeds = [np.unique(ring[np.unique(F[before.faces(g)])].indices) for g in before.new_groups()]
     if mirror is not None:
         seeds = [np.union1d(s, np.asarray(mirror)[s]) for s in seeds]
     moved = np.linalg.norm(V_raw - V0, axis=1)
     base = np.array([max(radius * diagonal, 2.0 * float(moved[s].max())) for s in seeds])
     for multiple in growth:
-        R = base * multiple
-        W, sites = _sites(V0, F, seeds, R)
-        found = _search(check, W, sites, F, domain, s_max, tol, coarse)
-        if found is not None:
-            sigma, sigma_dirty = found
-            strength = strength_field(W, sigma, F, domain, s_max)
-            lowest = float(strength.min())
+        sites, faces, R = _sites(V0, F, seeds, base * multiple)
+        found = _search(check, sites, faces, F, domain, s_max, tol, coarse, len(V0))
+        if found is None:
+            continue
+        sigma, sigma_dirty = found
+        strength = strength_field(sites, sigma, F, domain, s_max, len(V0))
+        V = np.asarray(vertices_at(strength), dtype=np.float64)
+        after = check_mesh(V, "local verify")
+        if after.new_count == 0:
             k = int(np.argmin(sigma))
-            return done(np.asarray(vertices_at(strength), dtype=np.float64), strength, "local", lowest,
-                        float(s_max * sigma_dirty[k]), float(R.max()))
-    line = backtrack(lambda s: vertices_at(s), F_check, V0, s_max=s_max, tol=tol, as_written=as_written,
-                     coarse=coarse)
+            return done(V, after, strength, "local", float(strength.min()), float(s_max * sigma_dirty[k]),
+                        float(R.max()))
+    line = backtrack(vertices_at, F_check, V0, s_max=s_max, tol=tol, as_written=as_written, coarse=coarse,
+                     source_pairs=source)
     checked.extend(line.checked)
-    return done(np.asarray(vertices_at(line.s), dtype=np.float64), line.s, "global", line.s, line.s_dirty)
+    V = V0.copy() if line.s == 0.0 else np.asarray(vertices_at(line.s), dtype=np.float64)
+    after = check_mesh(V, "global verify")
+    if after.new_count:  # the mesh solved again is not the one checked (rounding): the source itself
+        V, line_s = V0.copy(), 0.0
+        after = check_mesh(V, "source")
+    else:
+        line_s = line.s
+    return done(V, after, line_s, "global", line_s, line.s_dirty)
 
 
 def _sites(V0, F, seeds, R):
-    """Site weights (k,n) for the seeds (radii R (k,)), sites that share a face merged (with the
-    largest radius of theirs); and each site's faces (bool (k,m))."""
-    W = site_weights(V0, F, seeds, R)
-    faces = (W[:, F] > 0).any(axis=2)  # (k, m): a face with a corner inside the site
-    overlap = sp.csr_matrix(faces.astype(np.int64)) @ sp.csr_matrix(faces.astype(np.int64)).T
-    count, label = connected_components(overlap > 0, directed=False)
-    if count < len(seeds):
-        merged = [np.concatenate([seeds[i] for i in np.flatnonzero(label == c)]) for c in range(count)]
-        W = site_weights(V0, F, merged, [R[label == c].max() for c in range(count)])
-        faces = (W[:, F] > 0).any(axis=2)
-    return W, faces
+    """The sites' weights (``site_weights``), sites that share a face merged until none do (a
+    merged site takes its largest radius); each site's faces, (k,m) bool sparse; the radii (k,)."""
+    seeds, R = list(seeds), np.asarray(R, dtype=np.float64)
+    incidence = sp.csr_matrix((np.ones(F.size, bool), (np.repeat(np.arange(len(F)), 3), F.ravel())),
+                              shape=(len(F), len(V0)))
+    while True:
+        sites = site_weights(V0, F, seeds, R)
+        rows = np.concatenate([np.full(len(idx), k) for k, (idx, _) in enumerate(sites)])
+        cols = np.concatenate([idx for idx, _ in sites])
+        reached = sp.csr_matrix((np.ones(len(rows), bool), (rows, cols)), shape=(len(sites), incidence.shape[1]))
+        faces = (reached.astype(np.int32) @ incidence.T.astype(np.int32)) > 0  # (k, m): a corner inside
+        count, label = connected_components((faces.astype(np.int32) @ faces.T.astype(np.int32)) > 0, directed=False)
+        if count == len(seeds):
+            return sites, faces.tocsr(), R
+        seeds = [np.unique(np.concatenate([seeds[i] for i in np.flatnonzero(label == c)])) for c in range(count)]
+        R = np.array([R[label == c].max() for c in range(count)])
 
 
-def _dirty(found: Intersections, sites: np.ndarray) -> np.ndarray:
+def _dirty(found: Intersections, faces) -> np.ndarray:
     """(k,) bool: the sites a new intersection of ``found`` touches; all of them for a stray one."""
-    dirty = np.zeros(len(sites), dtype=bool)
+    dirty = np.zeros(faces.shape[0], dtype=bool)
     for g in found.new_groups():
-        hit = sites[:, found.faces(g)].any(axis=1)
+        hit = np.asarray(faces[:, found.faces(g)].sum(axis=1)).ravel() > 0
         dirty |= hit if hit.any() else True
     return dirty
 
 
-def _search(check, W, sites, F, domain, s_max, tol, coarse):
+def _search(check, sites, faces, F, domain, s_max, tol, coarse, n_verts):
     """σ per site (k,) whose mesh is checked clean, and the dirty σ above each; None if σ = 0 is not clean."""
-    k = len(W)
+    k = len(sites)
 
     def probe(sigma, label):
-        return _dirty(check(strength_field(W, sigma, F, domain, s_max), label), sites)
+        return _dirty(check(strength_field(sites, sigma, F, domain, s_max, n_verts), label), faces)
 
     if probe(np.zeros(k), "local σ=0").any():
         return None
@@ -259,8 +289,6 @@ def _search(check, W, sites, F, domain, s_max, tol, coarse):
         lo[wide & ~dirty], hi[wide & dirty] = mid[wide & ~dirty], mid[wide & dirty]
         again = dirty & ~wide
         hi[again], lo[again] = lo[again], 0.0
-    if probe(lo, "local verify").any():
-        return None
     return lo, hi
 
 

@@ -25,7 +25,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 __all__ = ["intersecting_pairs", "new_pairs", "pairs_not_in", "group_pairs", "find_intersections", "Intersections",
-           "obj_written", "OBJ_DIGITS"]
+           "welded_faces", "obj_written", "OBJ_DIGITS"]
 
 OBJ_DIGITS = 17  # significant digits of an OBJ position as mideform.io writes it (write_obj, write_obj_like)
 
@@ -34,7 +34,9 @@ def intersecting_pairs(V, F) -> np.ndarray:
     """The pairs of faces that intersect, each row sorted (i < j), rows in lexicographic order.
 
     Pairs as ``igl.predicates.find_self_intersections`` reports them: exact predicates, and faces
-    that share a vertex or an edge only count where they meet beyond what they share.
+    that share a vertex or an edge only count where they meet beyond what they share. Vertices at
+    the same position count as one (``welded_faces``): faces that meet along a seam of an unwelded
+    file (a UV seam, a hard edge) share that edge and do not cross there.
 
     Parameters
     ----------
@@ -56,9 +58,23 @@ def intersecting_pairs(V, F) -> np.ndarray:
     F = np.ascontiguousarray(F, dtype=np.int64)
     if len(F) == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    _, IF, _ = igl.predicates.find_self_intersections(V, F)
+    _, IF, _ = igl.predicates.find_self_intersections(V, welded_faces(V, F))
     pairs = np.sort(np.asarray(IF, dtype=np.int64).reshape(-1, 2), axis=1)
     return np.unique(pairs, axis=0) if len(pairs) else np.zeros((0, 2), dtype=np.int64)
+
+
+def welded_faces(V, F) -> np.ndarray:
+    """F (m,3) with every vertex replaced by the first vertex at its exact position: (m,3) int64.
+
+    The same faces in the same order; vertices that an unwelded file splits at a seam become one,
+    so that faces along the seam share their edge. V : (n,3) float array.
+    """
+    V = np.asarray(V)
+    F = np.asarray(F, dtype=np.int64)
+    if len(V) == 0:
+        return F
+    _, first, inverse = np.unique(V, axis=0, return_index=True, return_inverse=True)
+    return np.ascontiguousarray(first[inverse.reshape(-1)][F], dtype=np.int64)
 
 
 def pairs_not_in(pairs, known) -> np.ndarray:
@@ -247,7 +263,7 @@ class Intersections:
         return out
 
 
-def find_intersections(V, F, source_pairs, near: sp.csr_matrix | None = None) -> Intersections:
+def find_intersections(V, F, source_pairs, near: sp.csr_matrix | None = None, F_link=None) -> Intersections:
     """The intersections of (V, F), each new or the source's own.
 
     An intersection is new when none of its faces is, shares a vertex with, or lies within one
@@ -259,7 +275,9 @@ def find_intersections(V, F, source_pairs, near: sp.csr_matrix | None = None) ->
     V : (n,3) float array, the deformed mesh
     F : (m,3) int array
     source_pairs : (j,2) int array, ``intersecting_pairs`` of the source (same F)
-    near : optional ``_near(F)``
+    near : optional ``_near(F_link)``
+    F_link : (m,3) int array, the connectivity rings are taken on (default ``welded_faces(V, F)``;
+        a caller checking many meshes of one source passes the source's, so that a seam stays one)
 
     Returns
     -------
@@ -268,13 +286,14 @@ def find_intersections(V, F, source_pairs, near: sp.csr_matrix | None = None) ->
     F = np.asarray(F, dtype=np.int64)
     source_pairs = np.asarray(source_pairs, dtype=np.int64).reshape(-1, 2)
     pairs = intersecting_pairs(V, F)
+    F_link = welded_faces(V, F) if F_link is None else np.asarray(F_link, dtype=np.int64)
     if len(pairs) and near is None:
-        near = _near(F, len(V))
-    labels, count = group_pairs(pairs, F, near)
+        near = _near(F_link, len(V))
+    labels, count = group_pairs(pairs, F_link, near)
     new = np.ones(count, dtype=bool)
     if count and len(source_pairs):
         faces = np.unique(pairs)
-        touching = np.asarray(linked_faces(faces, np.unique(source_pairs), F, near).sum(axis=1)).ravel() > 0
+        touching = np.asarray(linked_faces(faces, np.unique(source_pairs), F_link, near).sum(axis=1)).ravel() > 0
         touched = np.zeros(F.shape[0], dtype=bool)
         touched[faces[touching]] = True
         np.logical_and.at(new, labels, ~touched[pairs].any(axis=1))

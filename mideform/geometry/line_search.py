@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from .intersections import _near, find_intersections, intersecting_pairs
+from .intersections import _near, find_intersections, intersecting_pairs, welded_faces
 
 __all__ = ["backtrack", "Backtrack"]
 
@@ -66,7 +66,8 @@ class Backtrack:
 
 
 def backtrack(vertices_at: Callable[[float], np.ndarray], F, V_source, s_max: float = 1.0, tol: float = 1 / 64,
-              as_written: Callable[[np.ndarray], np.ndarray] | None = None, coarse: int = 8) -> Backtrack:
+              as_written: Callable[[np.ndarray], np.ndarray] | None = None, coarse: int = 8,
+              source_pairs=None) -> Backtrack:
     """The strongest mesh on the line from the source to the result verified to add no self-intersections.
 
     The mesh at ``s_max`` is checked first; if it adds no new intersection (``find_intersections``:
@@ -102,6 +103,10 @@ def backtrack(vertices_at: Callable[[float], np.ndarray], F, V_source, s_max: fl
         to the source too. Must keep the vertex order (F indexes its output).
     coarse : int >= 1
         Steps of the downward scan before the bisection.
+    source_pairs : (j,2) int array, the source's crossing pairs as written, if the caller has them.
+
+    s = 0 stands for the source itself: the caller writes ``V_source`` there (``vertices_at(0)``
+    may differ from it by rounding).
 
     Returns
     -------
@@ -122,15 +127,16 @@ def backtrack(vertices_at: Callable[[float], np.ndarray], F, V_source, s_max: fl
     F = np.ascontiguousarray(F, dtype=np.int64)
     written = as_written if as_written is not None else (lambda V: np.asarray(V, dtype=np.float64))
     V0 = np.asarray(written(np.asarray(V_source, dtype=np.float64)), dtype=np.float64)
-    source = intersecting_pairs(V0, F)
-    near = _near(F, len(V0))
+    source = intersecting_pairs(V0, F) if source_pairs is None else np.asarray(source_pairs).reshape(-1, 2)
+    F_link = welded_faces(V0, F)
+    near = _near(F_link, len(V0))
     checked: list[tuple[float, int]] = []
 
     def pairs_at(s: float) -> np.ndarray:
         V = np.asarray(written(np.asarray(vertices_at(s), dtype=np.float64)), dtype=np.float64)
         if V.shape != V0.shape:
             raise ValueError(f"vertices_at({s}) has shape {V.shape}, the source {V0.shape}")
-        found = find_intersections(V, F, source, near).new_pairs()
+        found = find_intersections(V, F, source, near, F_link).new_pairs()
         checked.append((s, int(len(found))))
         return found
 
@@ -147,10 +153,6 @@ def backtrack(vertices_at: Callable[[float], np.ndarray], F, V_source, s_max: fl
             lo = s
             break
         hi = s
-    if lo == 0.0:
-        V_at0 = np.asarray(written(np.asarray(vertices_at(0.0), dtype=np.float64)), dtype=np.float64)
-        if not np.array_equal(V_at0, V0) and len(pairs_at(0.0)):
-            raise ValueError("vertices_at(0) is not the source and adds intersections to it")
     while hi - lo > tol * s_max:
         mid = 0.5 * (lo + hi)
         if len(pairs_at(mid)) == 0:

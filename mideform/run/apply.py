@@ -73,6 +73,13 @@ def _read_run(run_dir: Path):
     return cfg, state["param"], loaded
 
 
+def _signed(record: dict, sign: float) -> dict:
+    """The search's record with its strengths on the side asked for (a negative S reverses the edit)."""
+    if sign > 0:
+        return record
+    return dict(record, **{k: -record[k] for k in ("s", "s_max", "s_dirty", "lowest_strength") if record.get(k) is not None})
+
+
 def apply_run(run_dir, strengths, out, *, images: bool = True, allow_intersections: bool = False) -> dict:
     """Write the run in ``run_dir`` at each strength in ``strengths`` (list of floats) to ``out``.
 
@@ -107,7 +114,8 @@ def apply_run(run_dir, strengths, out, *, images: bool = True, allow_intersectio
             V, record = untangled(loaded, transform, V_unit, lambda u: field.vertices_at(param, sign * np.asarray(u)),
                                   abs(s), allow=allow_intersections, domain=field.strength_domain,
                                   mirror=field.constraints.pair, source_pairs=source_pairs)
-            s = sign * record["s"]
+            record = _signed(record, sign)
+            s = record["s"]
         written.append(s)
         records.append(record)
         meshes.append(V)

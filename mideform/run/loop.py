@@ -292,8 +292,10 @@ def _untangle(run: _Run, V_src: np.ndarray, V: np.ndarray, what: str, parameter=
         return V_src + (s[:, None] if s.ndim else s) * (V - V_src)
 
     domain = param.strength_domain if parameter is not None else "vertices"
+    obj = what != "the result" and run.loaded.gltf is not None  # best_*.obj of a glTF input: 17-digit OBJ
+    source = run.source_pairs if not obj else written_source_pairs(run.loaded, run.transform, V_src, obj=True)
     V_out, record = untangled(run.loaded, run.transform, V_src, vertices_at, allow=run.cfg.allow_intersections,
-                              domain=domain, mirror=param.constraints.pair, source_pairs=run.source_pairs)
+                              domain=domain, mirror=param.constraints.pair, source_pairs=source, obj=obj)
     note = backoff_note(record, what)
     if note:
         print(f"mideform: {note}", file=sys.stderr)
@@ -302,7 +304,10 @@ def _untangle(run: _Run, V_src: np.ndarray, V: np.ndarray, what: str, parameter=
 
 def _solves_to(param, parameter, V: np.ndarray) -> bool:
     """Whether ``parameter`` solved in float64 gives V (n,3) to float32 rounding (1e-5 of its size)."""
-    V_param = param.vertices_at(parameter, 1.0)
+    try:
+        V_param = param.vertices_at(parameter, 1.0)
+    except (ValueError, RuntimeError):  # a parameter of another shape
+        return False
     return V_param.shape == V.shape and float(np.abs(V_param - V).max()) <= 1e-5 * max(1.0, float(np.abs(V).max()))
 
 

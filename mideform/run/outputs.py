@@ -15,7 +15,7 @@ import numpy as np
 
 from ..io.atomic import atomic_write_bytes
 from ..geometry.backoff import back_off
-from ..geometry.intersections import find_intersections, intersecting_pairs, obj_written, pairs_not_in
+from ..geometry.intersections import find_intersections, intersecting_pairs, obj_written, pairs_not_in, welded_faces
 from ..io import correspondence_colors, write_obj, write_ply
 from ..io.gltf import GLTF_EXTENSIONS, gltf_written, write_gltf_like
 from ..io.obj_template import material_files, write_obj_like
@@ -47,17 +47,19 @@ def written_positions(loaded, V_file) -> np.ndarray:
     return gltf_written(loaded.gltf, V_file) if loaded.gltf is not None else obj_written(V_file)
 
 
-def written_source_pairs(loaded, transform, V_source) -> np.ndarray:
-    """(j,2) the source's own crossing face pairs, on its coordinates as a result file holds them."""
-    return intersecting_pairs(_as_written(loaded, transform, V_source), loaded.F_file)
+def written_source_pairs(loaded, transform, V_source, obj: bool = False) -> np.ndarray:
+    """(j,2) the source's own crossing face pairs, on its coordinates as a result file holds them
+    (obj: as an OBJ of the file's vertices holds them, as best_*.obj for a glTF input)."""
+    return intersecting_pairs(_as_written(loaded, transform, V_source, obj), loaded.F_file)
 
 
-def _as_written(loaded, transform, V) -> np.ndarray:
-    return written_positions(loaded, loaded.to_file_order(transform.invert(np.asarray(V, dtype=np.float64))))
+def _as_written(loaded, transform, V, obj: bool = False) -> np.ndarray:
+    V_file = loaded.to_file_order(transform.invert(np.asarray(V, dtype=np.float64)))
+    return obj_written(V_file) if obj else written_positions(loaded, V_file)
 
 
 def untangled(loaded, transform, V_source, vertices_at, s_max: float = 1.0, allow: bool = False,
-              domain: str = "vertices", mirror=None, source_pairs=None):
+              domain: str = "vertices", mirror=None, source_pairs=None, obj: bool = False):
     """The result moved back where, as written, it adds a self-intersection the source does not have.
 
     loaded : LoadedMesh; transform : NormalizeTransform; V_source : (n,3) unit-frame source;
@@ -67,21 +69,24 @@ def untangled(loaded, transform, V_source, vertices_at, s_max: float = 1.0, allo
     as written (input frame, file order, the file's rounding); only new intersections count, and
     they are moved back locally, with one strength for the whole mesh as the fallback
     (``geometry.backoff``). allow : keep the result and only report. source_pairs : the source's
-    own crossing pairs as written, when the caller has them (else found here).
+    own crossing pairs as written, when the caller has them (else found here). obj : the mesh is
+    written as an OBJ of the file's vertices (best_*.obj), not as the input's own format.
     Returns (V, record): the (n,3) unit-frame mesh to write and ``Backoff.summary()`` for
     ``summary.json``.
     """
     def as_written(V):
-        return _as_written(loaded, transform, V)
+        return _as_written(loaded, transform, V, obj)
 
     if allow:
         V = np.asarray(vertices_at(s_max), dtype=np.float64)
-        source = intersecting_pairs(as_written(V_source), loaded.F_file) if source_pairs is None else source_pairs
+        W0 = as_written(V_source)
+        source = intersecting_pairs(W0, loaded.F_file) if source_pairs is None else source_pairs
         W = as_written(V)
-        found = find_intersections(W, loaded.F_file, source)
+        found = find_intersections(W, loaded.F_file, source, F_link=welded_faces(W0, loaded.F_file))
         count = len(pairs_not_in(found.pairs, source))
         return V, {"s": s_max, "s_max": s_max, "s_dirty": None, "mode": "allowed", "new_pairs_before": count,
-                   "new_pairs_after": count, "source_pairs": int(len(source)), "new_intersections": found.summary(W, loaded.F_file),
+                   "new_pairs_after": count, "source_pairs": int(len(source)),
+                   "new_intersections": found.summary(W, loaded.F_file), "new_intersections_after": found.new_count,
                    "full_strength_share": 1.0, "lowest_strength": s_max, "kept": 1.0, "radius": None,
                    "checks": 1, "allowed": True}
     found = back_off(vertices_at, loaded.F, V_source, domain, s_max=s_max, as_written=as_written,
