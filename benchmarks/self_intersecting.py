@@ -1,6 +1,7 @@
 """Meshes that already intersect themselves: how much of an edit the no-new-intersection rule keeps.
 
     python benchmarks/self_intersecting.py [--seeds 0 1] [--iters N] [--out out/self_intersecting] [--json PATH]
+                                           [--resume]
 
 Downloaded meshes often cross themselves: parts pushed through each other (horns through a head, a
 pin through a ball). For each such mesh, with ``--preset demo`` and the bundled encoder:
@@ -79,8 +80,8 @@ def _measure(kind, V0, V, region_mask):
     return float(np.linalg.norm(V - V0, axis=1)[region_mask].max() / diagonal)
 
 
-def one_run(name, mesh_path, V0, F, prompt, base, out, seed, kind, iters):
-    settings = dict(preset="demo", seed=seed, progress=False, images=False)
+def one_run(name, mesh_path, V0, F, prompt, base, out, seed, kind, iters, resume=False):
+    settings = dict(preset="demo", seed=seed, progress=False, images=False, resume=resume)
     if iters:
         settings["iters"] = iters
     region_mask = None
@@ -94,6 +95,7 @@ def one_run(name, mesh_path, V0, F, prompt, base, out, seed, kind, iters):
     wall = time.perf_counter() - t0
     written = load_mesh(Path(out) / "result.obj").V_file
     raw_path = Path(out) / "raw.obj"
+    raw_path.unlink(missing_ok=True)
     apply_run(out, [1.0], raw_path, images=False, allow_intersections=True)
     raw = load_mesh(raw_path).V_file
     rec = summary["intersections"]
@@ -112,6 +114,7 @@ def main(argv=None):
     p.add_argument("--iters", type=int)
     p.add_argument("--out", default="out/self_intersecting")
     p.add_argument("--json", default=str(DEFAULT_JSON), metavar="PATH")
+    p.add_argument("--resume", action="store_true", help="finished runs in --out are written again, not run again")
     args = p.parse_args(argv)
     started, t0 = datetime.datetime.now().isoformat(timespec="seconds"), time.perf_counter()
     out = Path(args.out)
@@ -126,11 +129,11 @@ def main(argv=None):
         write_obj(mesh_path, V0, F)
         for seed in args.seeds:
             runs.append(one_run(name, mesh_path, V0, F, prompt, base, out / f"{name}_tall_s{seed}", seed, "tall",
-                                args.iters))
+                                args.iters, args.resume))
             print(json.dumps(runs[-1]), flush=True)
         region_prompt = prompt
         runs.append(one_run(name, mesh_path, V0, F, region_prompt, base, out / f"{name}_region_s{args.seeds[0]}",
-                            args.seeds[0], "region", args.iters))
+                            args.seeds[0], "region", args.iters, args.resume))
         print(json.dumps(runs[-1]), flush=True)
     write_json(args.json, {"benchmark": "self_intersecting", "mideform_version": mideform.__version__,
                            "command": "python benchmarks/self_intersecting.py " + shlex.join(argv or sys.argv[1:]),
