@@ -56,3 +56,18 @@ def adjoint(renderer, V, views, W, silhouette_weights=None):
     cams, bgs, seeds = zip(*views)
     images = render_views(renderer, Vt, cams, bgs, seeds, silhouette_weights=silhouette_weights)
     return torch.autograd.grad((images * W).sum(), Vt)[0]
+
+
+def vertex_run(tmp_path, V, F):
+    """A one-iteration ``--param vertices`` run of the mesh (V, F), written to tmp_path/cubes.obj,
+    in tmp_path/run: returns (the input's path, its checkpoint dict) for a test to set offsets in."""
+    import torch
+
+    from mideform.cli import main
+    from mideform.io import write_obj
+
+    path = tmp_path / "cubes.obj"
+    write_obj(path, V, F)
+    assert main(["deform", str(path), "--prompt", "a cube", "--preset", "tiny", "--iters", "1", "--res", "16",
+                 "--views", "2", "--param", "vertices", "--out", str(tmp_path / "run"), "--no-images", "--quiet"]) == 0
+    return path, torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)

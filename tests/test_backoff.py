@@ -4,6 +4,7 @@ far from them."""
 import numpy as np
 import pytest
 import torch
+from conftest import vertex_run
 
 from mideform.cli import main
 from mideform.geometry import normalize
@@ -11,7 +12,7 @@ from mideform.geometry.backoff import back_off, site_weights, strength_field
 from mideform.geometry.intersections import find_intersections, group_pairs, intersecting_pairs, new_pairs
 from mideform.geometry.jacobians import jacobians
 from mideform.geometry.shapes import cube
-from mideform.io import load_mesh, write_obj
+from mideform.io import load_mesh
 from mideform.optimize.parameterization import make_parameterization
 
 CUBE_V, CUBE_F = cube(2, size=1.0)  # each face a 4×4 grid: 98 vertices, 192 faces
@@ -157,11 +158,7 @@ def test_jacobians_are_lowered_per_face_and_solved_again():
 
 def test_apply_uses_the_same_rule(tmp_path, capsys):
     V0, F = scene()
-    path = tmp_path / "cubes.obj"
-    write_obj(path, V0, F)
-    assert main(["deform", str(path), "--prompt", "a cube", "--preset", "tiny", "--iters", "1", "--res", "16",
-                 "--views", "2", "--param", "vertices", "--out", str(tmp_path / "run"), "--no-images", "--quiet"]) == 0
-    ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    path, ckpt = vertex_run(tmp_path, V0, F)
     V1, _ = scene(slide=0.05, push=0.8)
     V_unit, transform = normalize(load_mesh(path).V)  # the offsets are in the unit frame
     ckpt["state"]["param"] = torch.from_numpy(transform.apply(V1) - V_unit).float()

@@ -3,6 +3,7 @@ import json
 
 import numpy as np
 import torch
+from conftest import vertex_run
 
 import mideform.run.loop
 from mideform.cli import main
@@ -102,11 +103,7 @@ def test_a_source_that_intersects_itself_keeps_its_own_and_gets_none_new(tmp_pat
 
 def test_apply_lowers_a_strength_that_would_intersect_and_reports_it(tmp_path, capsys):
     V, F = two_cubes()
-    path = tmp_path / "cubes.obj"
-    write_obj(path, V, F)
-    assert main(["deform", str(path), "--prompt", "a cube", "--preset", "tiny", "--iters", "1", "--res", "16",
-                 "--views", "2", "--param", "vertices", "--out", str(tmp_path / "run"), "--no-images", "--quiet"]) == 0
-    ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    _, ckpt = vertex_run(tmp_path, V, F)
     D = torch.zeros_like(ckpt["state"]["param"])
     D[: len(V) // 2, 0] = 0.3  # unit frame (scale 0.8): the left cube 0.375 right of where it was; the gap is 0.5
     ckpt["state"]["param"] = D
