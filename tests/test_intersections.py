@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from mideform.geometry.intersections import (find_intersections, intersecting_pairs, new_pairs, obj_written,
-                                             pairs_not_in)
+                                             pairs_not_in, welded_faces)
 from mideform.geometry.line_search import backtrack
 from mideform.geometry.shapes import cube, icosphere
 from mideform.io import load_mesh, write_obj
@@ -39,6 +39,14 @@ def test_pairs_are_sorted_unique_and_sets_are_compared():
     assert intersecting_pairs(*icosphere(2)).shape == (0, 2)  # neighbours meet at shared edges only
     assert pairs_not_in(np.array([[0, 1], [0, 2], [3, 5]]), np.array([[0, 2]])).tolist() == [[0, 1], [3, 5]]
     assert pairs_not_in(np.array([[0, 1]]), np.zeros((0, 2))).tolist() == [[0, 1]]
+
+
+def test_vertices_at_one_position_are_one_vertex():
+    V = np.array([[0.0, 0, 0], [-0.0, 0, 0], [1, 0, 0], [1, 0, 0], [0, 1, 0]])  # -0.0 is 0.0; 2 and 3 coincide
+    assert welded_faces(V, np.array([[0, 2, 4], [1, 3, 4]])).tolist() == [[0, 2, 4], [0, 2, 4]]
+    # two triangles on one edge, its vertices twice (an unwelded seam): they touch there and do not cross
+    seam = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 0], [1, 0, 0], [0, -1, 0.5]])
+    assert intersecting_pairs(seam, np.array([[0, 1, 2], [3, 4, 5]])).shape == (0, 2)
 
 
 def test_a_triangle_pushed_through_another_backs_off_to_before_the_contact():

@@ -73,7 +73,8 @@ def welded_faces(V, F) -> np.ndarray:
     F = np.asarray(F, dtype=np.int64)
     if len(V) == 0:
         return F
-    _, first, inverse = np.unique(V, axis=0, return_index=True, return_inverse=True)
+    key = np.asarray(V, dtype=np.float64) + 0.0  # -0.0 and 0.0 are one position (unique compares bytes)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
     return np.ascontiguousarray(first[inverse.reshape(-1)][F], dtype=np.int64)
 
 

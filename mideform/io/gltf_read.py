@@ -397,6 +397,3 @@ def _weld(V_split: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     rank = np.empty(len(order), dtype=np.int64)
     rank[order] = np.arange(len(order))
     return V_split[first[order]], rank[np.asarray(inverse).ravel()]
-
-
-# --- writing -------------------------------------------------------------------------------------
