@@ -2,9 +2,11 @@
 
 ``V`` is an (n,3) float array of positions, ``F`` an (m,3) int array of vertex indices; the
 functions are pure. Reading and writing meshes is ``mideform.io``. ``normalization`` is
-re-exported here; ``jacobians``, ``poisson`` (which needs cholespy), ``shapes``, ``selection``
-(--region, --anchors), ``symmetry``, ``orientation`` and ``inspection`` (``mideform inspect``)
-are imported from their modules.
+re-exported here; ``jacobians``, ``poisson`` (which needs cholespy), ``normals`` (Geometry in
+Style's rotations and ARAP solve), ``shapes``, ``selection`` (--region, --anchors), ``symmetry``,
+``orientation``, ``intersections`` (self-intersections, grouped, and the new ones), ``backoff`` and
+``line_search`` (moving a result back off them) and ``inspection`` (``mideform inspect``) are
+imported from their modules.
 """
 from .normalization import NormalizeTransform, normalize
 
