@@ -238,6 +238,20 @@ def self_intersecting() -> str:
     return "\n".join(lines) + f"\n\nMade by `{r['command'].strip()}` (mideform {r['mideform_version']}).\n"
 
 
+def gis_local_step() -> str:
+    r = _json("gis_local_step.json")
+    lams = list(r["rows"][0]["source_normals"])
+    lines = [_row(["mesh", "vertices", "random 0.4 rad targets, λ 8: energy ÷ the minimiser's (median)",
+                   "angle to the minimiser (median)", *(f"own normals, λ {lam}: vertices off the identity" for lam in lams)]),
+             "|---|---:|---:|---:|" + "---:|" * len(lams)]
+    for row in r["rows"]:
+        rnd = row["random_0.4_rad_lambda_8"]
+        lines.append(_row([row["mesh"], f"{row['vertices']:,}", f"×{rnd['median_energy_ratio']:.1f}",
+                           f"{rnd['median_angle_deg']:.1f}°",
+                           *(f"{row['source_normals'][lam]['moved_off_identity']:,}" for lam in lams)]))
+    return "\n".join(lines) + f"\n\nMade by `{r['command'].strip()}`.\n"
+
+
 def mesh_walk() -> str:
     r = _json("mesh_walk.json")
     walk = " → ".join(f"{s['place']} (`{'`, `'.join(s['modules'])}`)" for s in r["walk"])
@@ -245,7 +259,7 @@ def mesh_walk() -> str:
             f"{walk}.\n\nMade by `{r['command'].strip()}`.\n")
 
 
-GENERATORS = {f.__name__: f for f in (mesh_walk, options, presets, retrieval, quality, object_edits, scaling, bridge, paper_cost,
+GENERATORS = {f.__name__: f for f in (mesh_walk, gis_local_step, options, presets, retrieval, quality, object_edits, scaling, bridge, paper_cost,
                                       delta_softening, reference_images, determinism, control, poisson,
                                       self_intersecting)}
 
