@@ -36,8 +36,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from .intersections import Intersections, _near, find_intersections, intersecting_pairs, pairs_not_in, welded_faces
-from .line_search import backtrack
+from .intersections import (Intersections, _incidence, _near, find_intersections, intersecting_pairs, pairs_not_in,
+                            welded_faces)
+from .line_search import backtrack, check_search
 
 __all__ = ["back_off", "Backoff", "strength_field", "site_weights", "RADIUS", "GROWTH"]
 
@@ -53,8 +54,8 @@ class Backoff:
     ----------
     V : (n,3) float64, the mesh to write (unit frame, the caller's vertex order): the one checked
     strength : float or (m,) / (n,) float64, the strength of each face or vertex (a float when
-        one strength holds everywhere: ``mode`` "clean" or "global")
-    mode : "clean" (the result added none), "local", "global" (the fallback)
+        one strength holds everywhere: ``mode`` "clean", "global" or "allowed")
+    mode : "clean" (the result added none), "local", "global" (the fallback), "allowed" (kept as made)
     s_max : float, the strength asked for
     s : float, the lowest strength written anywhere
     s_dirty : float or None, a checked strength above ``s`` where it crossed itself (the local
@@ -94,7 +95,7 @@ class Backoff:
                 "new_intersections": self.where or self.before.summary(),
                 "new_intersections_after": self.after.new_count, "full_strength_share": round(self.full, 6),
                 "lowest_strength": self.s, "kept": round(self.kept, 6), "radius": self.radius,
-                "checks": len(self.checked), "allowed": False}
+                "checks": len(self.checked), "allowed": self.mode == "allowed"}
 
 
 def site_weights(V, F, seeds: list[np.ndarray], radius) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -137,7 +138,7 @@ def strength_field(sites, sigma, F, domain: str, s_max: float = 1.0, n_verts: in
 
 def back_off(vertices_at: Callable, F, V_source, domain: str, s_max: float = 1.0, tol: float = 1 / 64,
              as_written: Callable | None = None, F_check=None, coarse: int = 8, mirror=None,
-             radius: float = RADIUS, growth=GROWTH, source_pairs=None) -> Backoff:
+             radius: float = RADIUS, growth=GROWTH, source_pairs=None, allow: bool = False) -> Backoff:
     """The result, moved back only where it adds self-intersections (module docstring).
 
     Parameters
@@ -155,20 +156,17 @@ def back_off(vertices_at: Callable, F, V_source, domain: str, s_max: float = 1.0
     radius : the sites' falloff radius as a fraction of the source's box diagonal
     growth : the multiples of ``radius`` tried before the global fallback
     source_pairs : (j,2) int array, the source's crossing pairs as written, if the caller has them
+    allow : only check and report: the result is returned as it is (``mode`` "allowed")
 
     Returns
     -------
     Backoff
     """
-    s_max, tol, coarse = float(s_max), float(tol), int(coarse)
+    s_max, tol, coarse = check_search(s_max, tol, coarse)
     if domain not in ("faces", "vertices"):
         raise ValueError(f"domain={domain!r}: choose 'vertices' or 'faces'")
-    if not (np.isfinite(s_max) and s_max > 0):
-        raise ValueError(f"s_max={s_max}: the strength to check must be a finite number > 0")
-    if not 0 < tol <= 1:
-        raise ValueError(f"tol={tol}: give a fraction of s_max in (0, 1], e.g. 1/64")
-    if coarse < 1 or not (np.isfinite(radius) and radius > 0) or not growth:
-        raise ValueError(f"coarse={coarse}, radius={radius}, growth={growth}: need coarse >= 1, radius > 0, a growth")
+    if not (np.isfinite(radius) and radius > 0) or not growth:
+        raise ValueError(f"radius={radius}, growth={growth}: need radius > 0 and at least one growth")
     F = np.ascontiguousarray(F, dtype=np.int64)
     F_check = F if F_check is None else np.ascontiguousarray(F_check, dtype=np.int64)
     V0 = np.asarray(V_source, dtype=np.float64)
@@ -196,8 +194,8 @@ def back_off(vertices_at: Callable, F, V_source, domain: str, s_max: float = 1.0
                        int(len(pairs_not_in(before.pairs, source))), int(len(pairs_not_in(after.pairs, source))),
                        _kept(V, V_raw, V0), _full_share(strength, F, domain, s_max), R, checked, where)
 
-    if before.new_count == 0:
-        return done(V_raw, before, s_max, "clean", s_max, None)
+    if allow or before.new_count == 0:
+        return done(V_raw, before, s_max, "allowed" if allow else "clean", s_max, None)
     diagonal = float(np.linalg.norm(V0.max(axis=0) - V0.min(axis=0))) or 1.0
     ring = _near(F, len(V0))  # a site holds the intersection's faces and their one ring at full weight
     seeds = [np.unique(ring[np.unique(F[before.faces(g)])].indices) for g in before.new_groups()]
@@ -235,8 +233,7 @@ def _sites(V0, F, seeds, R):
     """The sites' weights (``site_weights``), sites that share a face merged until none do (a
     merged site takes its largest radius); each site's faces, (k,m) bool sparse; the radii (k,)."""
     seeds, R = list(seeds), np.asarray(R, dtype=np.float64)
-    incidence = sp.csr_matrix((np.ones(F.size, bool), (np.repeat(np.arange(len(F)), 3), F.ravel())),
-                              shape=(len(F), len(V0)))
+    incidence = _incidence(np.arange(len(F)), F, len(V0))
     while True:
         sites = site_weights(V0, F, seeds, R)
         rows = np.concatenate([np.full(len(idx), k) for k, (idx, _) in enumerate(sites)])

@@ -16,7 +16,7 @@ import numpy as np
 
 from .intersections import _near, find_intersections, intersecting_pairs, welded_faces
 
-__all__ = ["backtrack", "Backtrack"]
+__all__ = ["backtrack", "Backtrack", "check_search"]
 
 
 @dataclass(frozen=True)
@@ -63,6 +63,18 @@ class Backtrack:
                 "new_pairs_before": self.new_pairs_before, "new_pairs_after": self.new_pairs_after,
                 "source_pairs": self.source_pairs, "clean": self.clean,
                 "pairs_before": self.pairs_before.tolist(), "checked": [list(c) for c in self.checked]}
+
+
+def check_search(s_max, tol, coarse) -> tuple[float, float, int]:
+    """(s_max, tol, coarse) as numbers, or ValueError naming the one out of range."""
+    s_max, tol, coarse = float(s_max), float(tol), int(coarse)
+    if not (np.isfinite(s_max) and s_max > 0):
+        raise ValueError(f"s_max={s_max}: the strength to check must be a finite number > 0")
+    if not 0 < tol <= 1:
+        raise ValueError(f"tol={tol}: give a fraction of s_max in (0, 1], e.g. 1/64")
+    if coarse < 1:
+        raise ValueError(f"coarse={coarse}: give at least 1 step")
+    return s_max, tol, coarse
 
 
 def backtrack(vertices_at: Callable[[float], np.ndarray], F, V_source, s_max: float = 1.0, tol: float = 1 / 64,
@@ -117,13 +129,7 @@ def backtrack(vertices_at: Callable[[float], np.ndarray], F, V_source, s_max: fl
     >>> found = backtrack(lambda s: V0 + s * (V1 - V0), F, V0)    # doctest: +SKIP
     >>> V_write = V0 + found.s * (V1 - V0)                           # doctest: +SKIP
     """
-    s_max, tol, coarse = float(s_max), float(tol), int(coarse)
-    if not (np.isfinite(s_max) and s_max > 0):
-        raise ValueError(f"s_max={s_max}: the strength to check must be a finite number > 0")
-    if not 0 < tol <= 1:
-        raise ValueError(f"tol={tol}: give a fraction of s_max in (0, 1], e.g. 1/64")
-    if coarse < 1:
-        raise ValueError(f"coarse={coarse}: give at least 1 step")
+    s_max, tol, coarse = check_search(s_max, tol, coarse)
     F = np.ascontiguousarray(F, dtype=np.int64)
     written = as_written if as_written is not None else (lambda V: np.asarray(V, dtype=np.float64))
     V0 = np.asarray(written(np.asarray(V_source, dtype=np.float64)), dtype=np.float64)

@@ -163,7 +163,6 @@ class NormalsSolver:
         self._labels = torch.from_numpy(labels.astype(np.int64))
         self._counts = torch.from_numpy(counts)
         self._centroids = torch.from_numpy((sp.csr_matrix((np.ones(n), (labels, np.arange(n)))) @ V) / counts[:, None])
-        self._V0 = torch.from_numpy(V)
         self._edges = torch.from_numpy(e)
         self._owner = torch.from_numpy(self.owner)
 

@@ -80,7 +80,7 @@ class _Run:
     best: dict = field(default_factory=dict)
     done: int = 0
     wall: float = 0.0
-    source_pairs: np.ndarray | None = None  # the source's own crossing pairs as written (found once)
+    source_pairs: dict = field(default_factory=dict)  # {obj: the source's own crossing pairs as written}, found once
 
 
 # --- the run ------------------------------------------------------------------------------------------
@@ -293,7 +293,9 @@ def _untangle(run: _Run, V_src: np.ndarray, V: np.ndarray, what: str, parameter=
 
     domain = param.strength_domain if parameter is not None else "vertices"
     obj = what != "the result" and run.loaded.gltf is not None  # best_*.obj of a glTF input: 17-digit OBJ
-    source = run.source_pairs if not obj else written_source_pairs(run.loaded, run.transform, V_src, obj=True)
+    if obj not in run.source_pairs:
+        run.source_pairs[obj] = written_source_pairs(run.loaded, run.transform, V_src, obj=obj)
+    source = run.source_pairs[obj]
     V_out, record = untangled(run.loaded, run.transform, V_src, vertices_at, allow=run.cfg.allow_intersections,
                               domain=domain, mirror=param.constraints.pair, source_pairs=source, obj=obj)
     note = backoff_note(record, what)
@@ -315,7 +317,6 @@ def _finish(run: _Run, images: bool, exr: bool = False, interrupted: bool = Fals
     """The outputs of a run so far: meshes, renders, figures and summary.json; returns the summary."""
     d, cfg, loaded = run.deformation, run.cfg, run.loaded
     V_src = d.V0.double().cpu().numpy()
-    run.source_pairs = written_source_pairs(loaded, run.transform, V_src)
     V_res, intersections = _untangle(run, V_src, _current_vertices(d), "the result", d.param.parameter)
     paths = write_mesh_outputs(run.out, loaded, run.transform, V_src, V_res)
     best_intersections = {}

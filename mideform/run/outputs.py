@@ -15,7 +15,7 @@ import numpy as np
 
 from ..io.atomic import atomic_write_bytes
 from ..geometry.backoff import back_off
-from ..geometry.intersections import find_intersections, intersecting_pairs, obj_written, pairs_not_in, welded_faces
+from ..geometry.intersections import intersecting_pairs, obj_written
 from ..io import correspondence_colors, write_obj, write_ply
 from ..io.gltf import GLTF_EXTENSIONS, gltf_written, write_gltf_like
 from ..io.obj_template import material_files, write_obj_like
@@ -77,21 +77,8 @@ def untangled(loaded, transform, V_source, vertices_at, s_max: float = 1.0, allo
     def as_written(V):
         return _as_written(loaded, transform, V, obj)
 
-    if allow:
-        V = np.asarray(vertices_at(s_max), dtype=np.float64)
-        W0 = as_written(V_source)
-        source = intersecting_pairs(W0, loaded.F_file) if source_pairs is None else source_pairs
-        W = as_written(V)
-        found = find_intersections(W, loaded.F_file, source, F_link=welded_faces(W0, loaded.F_file))
-        count = len(pairs_not_in(found.pairs, source))
-        return V, {"s": s_max, "s_max": s_max, "s_dirty": None, "mode": "allowed", "new_pairs_before": count,
-                   "new_pairs_after": count, "source_pairs": int(len(source)),
-                   "new_intersections": found.summary(W, loaded.F_file), "new_intersections_after": found.new_count,
-                   "full_strength_share": 1.0, "lowest_strength": s_max, "kept": 1.0, "radius": None,
-                   "checks": 1, "allowed": True}
     found = back_off(vertices_at, loaded.F, V_source, domain, s_max=s_max, as_written=as_written,
-                     F_check=loaded.F_file, mirror=mirror,
-                     source_pairs=source_pairs)
+                     F_check=loaded.F_file, mirror=mirror, source_pairs=source_pairs, allow=allow)
     return found.V, found.summary()
 
 
