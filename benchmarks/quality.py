@@ -8,9 +8,12 @@ For each seed, with ``--preset demo`` on a 1,280-face icosphere:
 - "a tall sphere" / "a flat sphere": height/width ratio, before and after;
 - ablations on "a cube": Jacobians vs ``--param vertices`` (self-intersecting faces), default vs
   ``--no-vc``;
-- parameterisations: each of the three tasks with ``--param normals`` (Geometry in Style's, λ 8)
-  and ``--param vertices`` beside the Jacobian rows above;
-- λ on "a cube": ``--param normals`` at ``--normals-lambda`` 2 and 32 beside 8.
+- parameterisations: each of the three tasks with ``--param normals`` (Geometry in Style's
+  normals through the minimiser, λ 16 in their units) and ``--param vertices`` beside the
+  Jacobian rows above (their own step, ``gis``: ``benchmarks/local_steps.py``);
+- λ on "a cube": ``--param normals`` (the minimiser) at ``--normals-lambda`` 4 and 64 beside 16.
+  ``quality_demo.json`` was written before λ took Geometry in Style's units: its λ 8, 2 and 32
+  (libigl's weights, ½(cot α + cot β)) are these 16, 4 and 64.
 Every run is also measured as Geometry in Style (CVPR 2025) measures its peers: the per-face area
 ratio (mean/std over the faces) and the signed volume ratio, ``metrics.geometry_in_style``.
 Prints one table per experiment (Markdown), per seed, then each row's mean ± spread over seeds;
@@ -54,8 +57,9 @@ BASE_PROMPT = "a sphere"
 DEFAULT_JSON = Path(__file__).resolve().parent / "results" / "quality_demo.json"
 ABLATIONS = (("jacobians", {}), ("vertices", {"param": "vertices"}), ("no-vc", {"vc": False}))
 TASKS = {"cube": "a cube", "tall": "a tall sphere", "flat": "a flat sphere"}
-PARAMS = (("normals", {"param": "normals"}), ("vertices", {"param": "vertices"}))
-LAMBDAS = (2.0, 32.0)
+NORMALS = {"param": "normals", "normals_local_step": "minimiser", "normals_lambda": 16.0}
+PARAMS = (("normals", NORMALS), ("vertices", {"param": "vertices"}))
+LAMBDAS = (4.0, 64.0)
 
 
 def run(prompt, out, seed, **settings) -> dict:
@@ -189,10 +193,10 @@ def param_experiment(out, seeds, **settings):
 
 
 def lambda_experiment(out, seeds, **settings):
-    """"a cube" with ``--param normals`` at each λ of ``LAMBDAS`` (λ 8 is the params experiment's row)."""
+    """"a cube" with ``--param normals`` at each λ of ``LAMBDAS`` (λ 16 is the params experiment's row)."""
     json_rows = []
     for lam in LAMBDAS:
-        extra = {"param": "normals", "normals_lambda": lam}
+        extra = dict(NORMALS, normals_lambda=lam)
         runs = [_measured(rec, _task_value("cube", rec["V"]))
                 for rec in (run("a cube", Path(out) / f"cube_normals_l{lam:g}_s{s}", s, **extra, **settings)
                             for s in seeds)]

@@ -4,17 +4,22 @@
                                            [--resume]
 
 Downloaded meshes often cross themselves: parts pushed through each other (horns through a head, a
-pin through a ball). For each such mesh, with ``--preset demo`` and the bundled encoder:
+pin through a ball, legs through a body). For each such mesh, with ``--preset demo`` and the
+bundled encoder:
 - a whole-mesh attribute edit, "a tall …" (measure: height/width, result over source), per seed;
 - one region run (the top half of the mesh free; measure: the largest move inside the region,
-  as a share of the box diagonal), seed 0.
+  as a share of the box diagonal), seed 0;
+- one crumpling run, seed 0: vertex offsets at a learning rate of 0.2 for 3 iterations (2 views
+  at 48 pixels), an edit that crosses itself nearly everywhere once exaggerated.
 Each run's ``summary.json`` says how its result was written (``intersections``: mode, s,
 the share of faces at full strength, the edit kept); the raw result, as the optimiser made it,
 is ``mideform apply RUN --strength 1 --allow-intersections``, and its measure is reported beside
-the written one.
+the written one. Each run is also applied at strengths 1, 3 and 6 (``mideform apply``), and the
+crossing pairs and flipped faces of what is written there are counted.
 
-Meshes: a 1,280-face sphere with a rod through it (made here), and, where ``../shared/meshes``
-exists, spot with two horns through its head (the mesh is only read there, never shipped).
+Meshes: a 1,280-face sphere with a rod through it and an insect whose legs and head cross its body
+(both made here), and, where ``../shared/meshes`` exists, spot with two horns through its head
+(the mesh is only read there, never shipped).
 Writes ``benchmarks/results/self_intersecting.json``, which ``scripts/docs_tables.py`` renders.
 """
 from __future__ import annotations
@@ -31,7 +36,12 @@ import numpy as np
 
 import mideform
 from mideform.evaluate.metrics import aspect_ratio
-from mideform.geometry.intersections import group_pairs, intersecting_pairs
+import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
+
+from mideform.geometry.intersections import group_pairs, intersecting_pairs, welded_faces
+from mideform.geometry.source_crossings import NEAR_RADIUS
+from mideform.geometry.orientation import flipped_faces
 from mideform.geometry.shapes import cube, icosphere
 from mideform.io import load_mesh, write_obj
 from mideform.run.outputs import write_json
@@ -62,8 +72,53 @@ def horned_spot():
     return np.vstack(parts), np.vstack(faces)
 
 
+def insect():
+    """A 880-face insect: an ellipsoid body along x, a head half inside it, six legs through it."""
+    body, body_f = icosphere(2)
+    ball, ball_f = icosphere(1)
+    parts = [(body * [0.9, 0.35, 0.35], body_f), (ball * 0.25 + [0.95, 0.05, 0.0], ball_f)]
+    parts += [(ball * [0.05, 0.05, 0.45] + [x, -0.2, 0.4 * side], ball_f) for x in (-0.5, 0.0, 0.5) for side in (-1, 1)]
+    offsets = np.cumsum([0] + [len(P) for P, _ in parts[:-1]])
+    return np.vstack([P for P, _ in parts]), np.vstack([PF + k for (_, PF), k in zip(parts, offsets)])
+
+
 MESHES = {"pinned_sphere": (pinned_sphere, "a tall sphere", "a sphere"),
+          "insect": (insect, "a tall object", "an object"),
           "horned_spot": (horned_spot, "a tall cow", "a cow")}
+STRENGTHS = (1.0, 3.0, 6.0)
+CRUMPLE = dict(param="vertices", lr=0.2, iters=3, views=2, res=48)  # an edit that crosses itself once exaggerated
+
+
+def pair_radii(V0, V, F) -> np.ndarray:
+    """Per crossing pair (f, g) of (V, F): the smallest ``radius`` (a fraction of the source's box
+    diagonal) at which ``source_crossings`` would call it the source's own, the ring floor left
+    out: min over the source's pairs (a, b) of max(d(f, a), d(g, b)), either way round, d the
+    edge-path distance between the faces' nearest corners on the source. Empty for a clean V."""
+    pairs, source = intersecting_pairs(V, F), intersecting_pairs(V0, F)
+    if len(pairs) == 0 or len(source) == 0:
+        return np.full(len(pairs), np.inf)
+    FL = welded_faces(V0, F)
+    E = np.unique(np.sort(np.concatenate([FL[:, [0, 1]], FL[:, [1, 2]], FL[:, [2, 0]]]), axis=1), axis=0)
+    graph = sp.csr_matrix((np.maximum(np.linalg.norm(V0[E[:, 0]] - V0[E[:, 1]], axis=1), 1e-300), (E[:, 0], E[:, 1])),
+                          shape=(len(V0), len(V0)))
+    faces = np.unique(source)
+    corners = np.unique(FL[faces])
+    to_face = dijkstra(graph, directed=False, indices=corners)[:, FL].min(axis=2)  # (corners, m): nearest corner
+    at = np.searchsorted(corners, FL[faces])  # (s, 3) rows of each crossing face's corners
+    d = to_face[at].min(axis=1)  # (s, m): d(a, f)
+    a, b = np.searchsorted(faces, source[:, 0]), np.searchsorted(faces, source[:, 1])
+    f, g = pairs[:, 0], pairs[:, 1]
+    one = np.maximum(d[a][:, f], d[b][:, g])  # (j, k)
+    other = np.maximum(d[a][:, g], d[b][:, f])
+    return np.minimum(one, other).min(axis=0) / float(np.linalg.norm(np.ptp(V0, axis=0)))
+
+
+def _radii(r) -> dict:
+    finite = r[np.isfinite(r)]
+    return {"pairs": int(len(r)), "median": float(np.median(finite)) if len(finite) else None,
+            "p99": float(np.quantile(finite, 0.99)) if len(finite) else None,
+            "max": float(finite.max()) if len(finite) else None,
+            "beyond_radius": int((r > NEAR_RADIUS).sum())}
 
 
 def top_half(V) -> str:
@@ -74,7 +129,7 @@ def top_half(V) -> str:
 
 
 def _measure(kind, V0, V, region_mask):
-    if kind == "tall":
+    if kind in ("tall", "crumple"):
         return aspect_ratio(V) / aspect_ratio(V0)
     diagonal = float(np.linalg.norm(V0.max(0) - V0.min(0)))
     return float(np.linalg.norm(V - V0, axis=1)[region_mask].max() / diagonal)
@@ -84,6 +139,8 @@ def one_run(name, mesh_path, V0, F, prompt, base, out, seed, kind, iters, resume
     settings = dict(preset="demo", seed=seed, progress=False, images=False, resume=resume)
     if iters:
         settings["iters"] = iters
+    if kind == "crumple":
+        settings.update(CRUMPLE)
     region_mask = None
     if kind == "region":
         spec = top_half(V0)
@@ -99,12 +156,22 @@ def one_run(name, mesh_path, V0, F, prompt, base, out, seed, kind, iters, resume
     apply_run(out, [1.0], raw_path, images=False, allow_intersections=True)
     raw = load_mesh(raw_path).V_file
     rec = summary["intersections"]
+    slide = _radii(pair_radii(V0, raw, F))  # how far the raw result's crossings lie from the source's
+    at = {}
+    for s in STRENGTHS:
+        path = Path(out) / f"strength_{s:g}.obj"
+        path.unlink(missing_ok=True)
+        applied = apply_run(out, [s], path, images=False)["intersections"][0]
+        V = load_mesh(path).V_file
+        at[f"{s:g}"] = {"pairs": int(len(intersecting_pairs(V, F))), "flipped_faces": flipped_faces(V0, V, F),
+                        "mode": applied["mode"], "kept": applied["kept"], "s": applied["s"]}
     return {"mesh": name, "kind": kind, "prompt": prompt, "seed": seed, "dir": str(out), "wall_time_s": wall,
             "source_intersections": int(group_pairs(intersecting_pairs(V0, F), F)[1]),
             "source_pairs": rec["source_pairs"], "mode": rec["mode"], "s": rec["s"],
             "full_strength_share": rec["full_strength_share"], "kept": rec["kept"],
             "new_intersections": rec["new_intersections"]["count"], "new_pairs_set_difference": rec["new_pairs_before"],
             "moved_source_intersections": rec["new_intersections"]["moved_source_intersections"],
+            "flipped_faces": rec.get("flipped_faces"), "applied": at, "raw_pair_radii": slide,
             "measure_raw": _measure(kind, V0, raw, region_mask), "measure_written": _measure(kind, V0, written, region_mask)}
 
 
@@ -131,11 +198,12 @@ def main(argv=None):
             runs.append(one_run(name, mesh_path, V0, F, prompt, base, out / f"{name}_tall_s{seed}", seed, "tall",
                                 args.iters, args.resume))
             print(json.dumps(runs[-1]), flush=True)
-        region_prompt = prompt
-        runs.append(one_run(name, mesh_path, V0, F, region_prompt, base, out / f"{name}_region_s{args.seeds[0]}",
-                            args.seeds[0], "region", args.iters, args.resume))
-        print(json.dumps(runs[-1]), flush=True)
+        for kind in ("region", "crumple"):
+            runs.append(one_run(name, mesh_path, V0, F, prompt, base, out / f"{name}_{kind}_s{args.seeds[0]}",
+                                args.seeds[0], kind, args.iters if kind == "region" else None, args.resume))
+            print(json.dumps(runs[-1]), flush=True)
     write_json(args.json, {"benchmark": "self_intersecting", "mideform_version": mideform.__version__,
+                           "near_radius": NEAR_RADIUS, "strengths": list(STRENGTHS),
                            "command": "python benchmarks/self_intersecting.py " + shlex.join(argv or sys.argv[1:]),
                            "started": started, "wall_time_s": time.perf_counter() - t0, "runs": runs})
 

@@ -31,10 +31,11 @@ def _user_errors():
     from .geometry.symmetry import SymmetryError
     from .guidance.targets import TargetError
     from .guidance.diffusion_models import DiffusionError
+    from .geometry.normals import NormalsError
     from .run import RunError
 
     return (MeshError, ConfigError, EncoderError, SceneError, RunError, BackendError, ManifestError, WriteError,
-            SelectionError, SymmetryError, TargetError, DiffusionError)
+            SelectionError, SymmetryError, TargetError, DiffusionError, NormalsError)
 
 
 DEMO_PROMPT = "a tall sphere"
@@ -97,14 +98,19 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--exr", action="store_true", help="also write renders/*.exr: linear radiance, alpha and depth")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    s = sub.add_parser("apply", help="a finished run's deformation at another strength (0: source, 1: result)")
-    s.add_argument("run_dir", help="the --out folder of a deform run")
-    s.add_argument("--strength", required=True, help="S, or S1,S2,… for one mesh each and a strip picture")
-    s.add_argument("--out", required=True, help="mesh file to write: .obj, or .glb/.gltf for a glTF input (several "
-                                                "strengths: <stem>_s<S><suffix> beside it)")
+    s = sub.add_parser("apply", help="a finished run's deformation at another strength (0: source, 1: result), "
+                                     "or a Geometry in Style saved deformation (.npz)")
+    s.add_argument("run_dir", help="the --out folder of a deform run, or a Geometry in Style .npz")
+    s.add_argument("--strength", help="S, or S1,S2,… for one mesh each and a strip picture (1 by default with "
+                                      "--lambda or a .npz)")
+    s.add_argument("--out", required=True, help="mesh file to write: .obj, or .glb/.gltf for a glTF input; .obj or "
+                                                ".ply for a .npz (several strengths: <stem>_s<S><suffix> beside it)")
     s.add_argument("--no-images", action="store_true", help="no strip picture")
     s.add_argument("--lambda", dest="lam", type=float, metavar="L",
-                   help="a --param normals run solved again at this λ (its own: the run's --normals-lambda)")
+                   help="a --param normals run or a .npz solved again at this λ, in Geometry in Style's units "
+                        "(its own: the run's --normals-lambda, the file's lamb)")
+    s.add_argument("--normals-local-step", choices=("gis", "minimiser"),
+                   help="the local step to solve a normals run or a .npz with (its own: the run's; gis for a .npz)")
     add_config_flags(s, only=("allow_intersections",), defaults={"allow_intersections": False},
                      notes={"allow_intersections": "for each strength"})
 
@@ -196,8 +202,20 @@ def _dispatch(args) -> int:
         from .run.outputs import backoff_note
         from .run import apply_run, parse_strengths
 
-        result = apply_run(args.run_dir, parse_strengths(args.strength), args.out, images=not args.no_images,
-                           allow_intersections=args.allow_intersections, lam=args.lam)
+        saved = Path(args.run_dir).suffix.lower() == ".npz"
+        if args.strength is None and not (saved or args.lam is not None):
+            raise ConfigError("apply: give --strength S (or S1,S2,…); 1 is the default only with --lambda or a .npz")
+        strengths = parse_strengths("1" if args.strength is None else args.strength)
+        if saved:
+            from .run.saved_deformation import apply_saved_deformation
+
+            result = apply_saved_deformation(args.run_dir, strengths, args.out, lam=args.lam,
+                                             local_step=args.normals_local_step or "gis",
+                                             allow_intersections=args.allow_intersections)
+        else:
+            result = apply_run(args.run_dir, strengths, args.out, images=not args.no_images,
+                               allow_intersections=args.allow_intersections, lam=args.lam,
+                               local_step=args.normals_local_step)
         at = f" at λ {result['parameterization']['lambda']:g}" if "lambda" in result["parameterization"] else ""
         for path, s, w, rec, t in zip(result["outputs"], result["strengths"], result["written"], result["intersections"],
                                       result["solve_s"]):

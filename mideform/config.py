@@ -102,7 +102,11 @@ class DeformConfig:
                                      "ablation), or per-vertex target normals with a rotation per vertex and one "
                                      "ARAP solve (Geometry in Style's)", choices=("jacobians", "vertices", "normals"))
     normals_lambda: float = option(8.0, "target normals (param normals): the weight λ of the target normal against "
-                                        "the one-ring's edges in the local step (Geometry in Style's configs: 8)", low=0)
+                                        "the one-ring's edges in the local step, in Geometry in Style's units (edge "
+                                        "weights cot α + cot β: their configs' 8 is 8 here)", low=0)
+    normals_local_step: str = option("gis", "target normals (param normals): the local step's rotations: Geometry in "
+                                     "Style's published step (gis), or the true minimiser of its energy (minimiser; "
+                                     "docs/method.md)", choices=("gis", "minimiser"))
     normals_centring: str = option("centroid", "target normals (param normals): each part kept on its source centroid, or the "
                                    "mesh re-centred on its vertex mean and scaled to the source's box diagonal "
                                    "(rescale, Geometry in Style's recenter_rescale)", choices=("centroid", "rescale"))

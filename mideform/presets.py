@@ -25,7 +25,7 @@ PRESETS: dict[str, dict] = {
     "tiny": dict(iters=4, views=2, res=32, spp=2, vc_stride=8, vc_every=1, snapshot_every=2, checkpoint_every=2,
                  encoder="tiny"),
     # Geometry in Style (CVPR 2025) as its confg-base.json and deform_with_csd_dARAP.py run it (docs/method.md)
-    "geometry-in-style": dict(guidance="sds", diffusion="if", diffusion_stage2="if", param="normals", normals_lambda=8.0,
+    "geometry-in-style": dict(guidance="sds", diffusion="if", diffusion_stage2="if", param="normals", normals_lambda=8.0, normals_local_step="gis",
                               normals_centring="rescale", iters=2500, lr=0.002, sds_passes=2, w_sds=100.0, alpha=0.0,
                               w_clip=0.0, w_delta=0.0, beta=0.0, views=8, res=512, spp=4, cameras="reference", dist_max=3.0, elev_beta=1.0, fov_min=60.0,
                               fov_max=60.0, fov="reference", background="white", scene="reference", light="cosine",

@@ -10,7 +10,7 @@ and NAME says where it comes from: the settings declared in ``mideform/config.py
 ``presets``), the bundled model's ``mideform/weights/bundled.json`` (``retrieval``) or a result file
 in ``benchmarks/results/`` that a benchmark wrote (``quality``, ``object_edits``, ``scaling``,
 ``bridge``, ``paper_cost``, ``delta_softening``, ``reference_images``, ``determinism``,
-``self_intersecting``, ``gis_local_step``, ``param_speed``, ``sds_speed``, ``normals_spot``, ``mesh_walk``). Running a
+``self_intersecting``, ``near_radius``, ``local_steps``, ``gis_local_step``, ``param_speed``, ``sds_speed``, ``normals_spot``, ``mesh_walk``). Running a
 benchmark again and then this script updates the docs; ``tests/test_docs.py`` fails while a table is
 out of date. ``--check`` only reports the stale ones (exit 1).
 """
@@ -240,6 +240,50 @@ def self_intersecting() -> str:
                            run["new_intersections"], run["mode"], f"{run['s']:.3f}",
                            f"{100 * run['full_strength_share']:.0f} %", f"{run['kept']:.2f}", measures[run["kind"]],
                            f"{run['measure_raw']:.3f}", f"{run['measure_written']:.3f}"]))
+    strengths = [f"{s:g}" for s in r["strengths"]]
+    lines += ["", "Each run applied at other strengths (`mideform apply RUN --strength S`): the crossing pairs written "
+              "(the source has the pairs in the first column), how, and the faces turned over against the source's.", "",
+              _row(["mesh", "run", "seed", "source pairs", *(f"pairs written at {s}" for s in strengths),
+                    *(f"faces turned over at {s}" for s in strengths), f"edit kept at {strengths[0]}"]),
+              "|---|---|---:|---:|" + "---:|" * (2 * len(strengths) + 1)]
+    for run in r["runs"]:
+        at = run["applied"]
+        lines.append(_row([run["mesh"].replace("_", " "), run["kind"], run["seed"], run["source_pairs"],
+                           *(f"{at[s]['pairs']:,} ({at[s]['mode']})" for s in strengths),
+                           *(f"{at[s]['flipped_faces']:,}" for s in strengths), f"{at[strengths[0]]['kept']:.2f}"]))
+    return "\n".join(lines) + "\n\n" + _made_by(r) + "\n"
+
+
+def local_steps() -> str:
+    """The normals' two local steps on the quality tasks (``benchmarks/local_steps.py``)."""
+    r = _json("local_steps.json")
+    lines = [_row(["local step", "task", "measure", "mean", "spread (std; min – max)", "per seed",
+                   "self-intersecting faces %", "area ratio mean / std", "volume ratio"]),
+             "|---|---|---|---:|---|---|---:|---:|---:|"]
+    for row in r["rows"]:
+        g = row["geometry_in_style"]
+        std = "–" if row["std"] is None else f"± {row['std']:.3g}; {row['min']:.4g} – {row['max']:.4g}"
+        lines.append(_row([f"`{row['variant']}`", row["prompt"], row["measure"], f"{row['mean']:.4g}", std,
+                           ", ".join(f"{s}: {v:.4g}" for s, v in zip(row["seeds"], row["values"])),
+                           f"{row['self_intersecting_faces_%']['mean']:.2g}",
+                           f"{g['area_ratio_mean']:.3f} / {g['area_ratio_std']:.3f}",
+                           f"{g['volume_ratio_mean']:.3f}"]))
+    return "\n".join(lines) + "\n\n" + _made_by(r) + "\n"
+
+
+def near_radius() -> str:
+    """How far the raw results' crossing pairs lie from the source's (``pair_radii``), per run."""
+    r = _json("self_intersecting.json")
+
+    def cell(x):
+        return "–" if x is None else f"{x:.3f}"
+
+    lines = [_row(["mesh", "run", "seed", "crossing pairs (raw)", "median", "99th percentile", "largest",
+                   f"beyond {r['near_radius']:g}"]), "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for run in r["runs"]:
+        d = run["raw_pair_radii"]
+        lines.append(_row([run["mesh"].replace("_", " "), run["kind"], run["seed"], d["pairs"], cell(d["median"]),
+                           cell(d["p99"]), cell(d["max"]), d["beyond_radius"]]))
     return "\n".join(lines) + "\n\n" + _made_by(r) + "\n"
 
 
@@ -314,7 +358,7 @@ def mesh_walk() -> str:
 
 GENERATORS = {f.__name__: f for f in (mesh_walk, gis_local_step, param_speed, sds_speed, normals_spot, options, presets, retrieval, quality, object_edits, scaling, bridge, paper_cost,
                                       delta_softening, reference_images, determinism, control, poisson,
-                                      self_intersecting)}
+                                      self_intersecting, near_radius, local_steps)}
 
 
 def updated(text: str) -> str:

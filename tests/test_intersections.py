@@ -3,7 +3,8 @@ on hand-made meshes whose contact strengths are computed by hand."""
 import numpy as np
 import pytest
 
-from mideform.geometry.intersections import (find_intersections, intersecting_pairs, new_pairs, obj_written,
+from mideform.geometry.source_crossings import find_intersections, source_crossings
+from mideform.geometry.intersections import (intersecting_pairs, new_pairs, obj_written,
                                              pairs_not_in, welded_faces)
 from mideform.geometry.line_search import backtrack
 from mideform.geometry.shapes import cube, icosphere
@@ -109,12 +110,12 @@ def test_the_sources_own_intersections_are_not_new():
     assert intersecting_pairs(V1, F).tolist() == [[0, 2]] and n_new(V0, V1, F) == 0
     found = backtrack(line(V0, V1), F, V0)
     assert found.clean and found.s == 1.0 and found.source_pairs == 1 and found.new_pairs_before == 0
-    # through the same plate: a new pair (0, 1), but on the plate face that crosses in the source,
-    # so the source's intersection grown, not a new one: kept
+    # through the same plate: a new pair (0, 1) on the plate face that crosses in the source, but
+    # the upright is no part of the source's crossing (nowhere near the third triangle): new
     V1 = np.vstack([plate_and_upright(-0.5), third])
     assert new_pairs(V0, V1, F).tolist() == [[0, 1]]
-    assert find_intersections(V1, F, intersecting_pairs(V0, F)).new_count == 0
-    assert backtrack(line(V0, V1), F, V0).clean
+    assert find_intersections(V1, F, source_crossings(V0, F)).new_count == 1
+    assert not backtrack(line(V0, V1), F, V0).clean
     # through a second plate of its own (face 3, far from the crossing faces): new; s* = 0.7/1.2
     F4 = np.array([[0, 1, 2], [3, 4, 5], [6, 7, 8], [9, 10, 11]])
     V0 = np.vstack([PLATE, UPRIGHT + [0, 0, 0.7], third + [10, 0, 0], PLATE + [10, 0, 0]])

@@ -123,7 +123,8 @@ def test_metrics_cli(tmp_path, capsys):
                         "source_volume", "result_volume", "scale"}
     assert gis == pytest.approx(geometry_in_style(V, V * [1, 2, 1], F))
     assert report["new_self_intersections"] == {"pairs": 0, "faces_involved": 0, "intersections": 0,
-                                                "intersection_pairs": 0, "moved_source_intersections": 0}
+                                                "intersection_pairs": 0, "moved_source_intersections": 0,
+                                                "moved_source_pairs": 0}
     write_obj(tmp_path / "c.obj", *icosphere(1))
     assert main(["metrics", str(tmp_path / "b.obj"), "--source", str(tmp_path / "c.obj")]) == 2
     assert "same connectivity" in capsys.readouterr().err
@@ -138,11 +139,13 @@ def test_mesh_metrics_of_the_mesh_and_of_the_map_from_its_source():
     assert m["self_intersections"] == PUSHED_THROUGH and m["flipped_faces"] == 0  # the mesh's, not the flat source's
     assert m["distortion"] == distortion(flat, pushed, F)
     assert m["new_self_intersections"] == {"pairs": 6, "faces_involved": 7, "intersections": 1,  # the flat source has none
-                                           "intersection_pairs": 6, "moved_source_intersections": 0}
+                                           "intersection_pairs": 6, "moved_source_intersections": 0,
+                                           "moved_source_pairs": 0}
     assert m["self_intersections"] == mesh_metrics(pushed, F, pushed)["self_intersections"]
     assert mesh_metrics(pushed, F, pushed)["new_self_intersections"] == {"pairs": 0, "faces_involved": 0,
                                                                          "intersections": 0, "intersection_pairs": 0,
-                                                                         "moved_source_intersections": 1}
+                                                                         "moved_source_intersections": 1,
+                                                                         "moved_source_pairs": 6}
     assert m["chamfer_to_source"] == chamfer(flat, F, pushed, F)
 
 

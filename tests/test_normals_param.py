@@ -9,7 +9,8 @@ from conftest import interrupt_at
 
 from mideform.cli import main
 from mideform.geometry.backoff import back_off
-from mideform.geometry.intersections import find_intersections, intersecting_pairs
+from mideform.geometry.intersections import intersecting_pairs
+from mideform.geometry.source_crossings import find_intersections, source_crossings
 from mideform.geometry.normals import NormalsSolver, source_normals
 from mideform.geometry.shapes import cube, icosphere
 from mideform.io import load_mesh, write_obj
@@ -36,9 +37,9 @@ def _tilted(field, amount=0.3, seed=0):
     return field
 
 
-def test_iteration_0_is_the_source_and_strengths_run_along_the_rotations():
+def test_iteration_0_is_the_source_with_the_minimiser_and_strengths_run_along_the_rotations():
     V, F = icosphere(3)
-    field = make_parameterization("normals", V, F)
+    field = make_parameterization("normals", V, F, normals_local_step="minimiser")
     np.testing.assert_allclose(field.parameter.detach().numpy(), source_normals(V, F), atol=1e-7)
     assert np.abs(field.vertices().detach().numpy() - V).max() < 1e-6
     _tilted(field)
@@ -60,7 +61,7 @@ def test_iteration_0_is_the_source_and_strengths_run_along_the_rotations():
 
 def test_the_gradient_reaches_the_normals_and_the_regulariser_sees_the_solved_mesh():
     V, F = icosphere(2)
-    field = _tilted(make_parameterization("normals", V, F), 0.2)
+    field = _tilted(make_parameterization("normals", V, F, normals_local_step="minimiser"), 0.2)
     Vt = field.vertices()
     w = torch.randn_like(Vt)
     (Vt * w).sum().backward()
@@ -98,14 +99,14 @@ def test_a_fold_is_moved_back_along_the_rotations_where_it_crosses():
     BV = BV * [4, 0.3, 0.3]
     DV, DF = cube(2, size=1.0)
     V0, F = np.vstack([BV, DV * 0.6 + [1.2, 0.55, 0]]), np.vstack([BF, DF + len(BV)])
-    field = make_parameterization("normals", V0, F, normals_lambda=8.0)
+    field = make_parameterization("normals", V0, F, normals_lambda=16.0, normals_local_step="minimiser")
     n = source_normals(V0, F)
     th = 2.0 * np.clip((V0[:, 0] + 0.5) / 1.5, 0, 1) * (np.arange(len(V0)) < len(BV))  # bend from x = -0.5 on
     c, s = np.cos(th), np.sin(th)
     P = torch.from_numpy(np.stack([c * n[:, 0] - s * n[:, 1], s * n[:, 0] + c * n[:, 1], n[:, 2]], 1)).float()
     source = intersecting_pairs(V0, F)
     assert len(source) == 0
-    assert find_intersections(field.vertices_at(P, 1.0), F, source).new_count == 1  # the bent end enters the block
+    assert find_intersections(field.vertices_at(P, 1.0), F, source_crossings(V0, F, source)).new_count == 1  # the bent end enters the block
     found = back_off(lambda u: field.vertices_at(P, u), F, V0, field.strength_domain)
     assert found.mode == "local"
     assert len(intersecting_pairs(found.V, F)) == 0
@@ -126,7 +127,8 @@ def test_a_region_holds_its_outside_in_a_normals_run(tmp_path, ball):
     outside[F[~inside_faces].ravel()] = True
     assert d[outside].max() < 1e-6 * 4
     assert d[~outside].max() > 1e-4
-    assert s["parameterization"] == {"kind": "normals", "lambda": 8.0, "centring": "centroid"}
+    assert s["parameterization"] == {"kind": "normals", "lambda": 8.0, "lambda_units": "cot", "local_step": "gis",
+                                     "centring": "centroid"}
 
 
 def test_apply_at_the_runs_own_lambda_writes_its_result_and_another_lambda_another_mesh(tmp_path, ball, capsys):
@@ -138,19 +140,20 @@ def test_apply_at_the_runs_own_lambda_writes_its_result_and_another_lambda_anoth
     assert main(["apply", str(tmp_path / "r"), "--strength", "1", "--lambda", "8", "--out", str(tmp_path / "a.obj")]) == 0
     assert "at λ 8" in capsys.readouterr().out
     np.testing.assert_allclose(load_mesh(tmp_path / "a.obj").V_file, res, atol=1e-5)
-    out = apply_run(tmp_path / "r", [0.0, 1.0], tmp_path / "b.obj", images=False, lam=32.0)
-    assert out["parameterization"] == {"kind": "normals", "lambda": 32.0, "centring": "centroid"}
-    at0, at32 = (load_mesh(p).V_file for p in out["outputs"])
+    out = apply_run(tmp_path / "r", [0.0, 1.0], tmp_path / "b.obj", images=False, lam=4.0)
+    assert out["parameterization"] == {"kind": "normals", "lambda": 4.0, "lambda_units": "cot", "local_step": "gis",
+                                       "centring": "centroid"}
+    at0, at4 = (load_mesh(p).V_file for p in out["outputs"])
     np.testing.assert_allclose(at0, src, atol=1e-9)
-    assert np.abs(at32 - res).max() > 1e-5  # λ 32 follows the normals more closely: another mesh
-    # the normals solved again at λ 32 by hand give the same mesh
+    assert np.abs(at4 - res).max() > 1e-5  # λ 4 follows the normals less: another mesh
+    # the normals solved again at λ 4 by hand give the same mesh
     from mideform.geometry import normalize
     m = load_mesh(ball)
     V_unit, transform = normalize(m.V)
     P = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)["state"]["param"]
     with torch.no_grad():
-        by_hand = NormalsSolver(V_unit, m.F, 32.0)(P.double()).numpy()
-    np.testing.assert_allclose(at32, m.to_file_order(transform.invert(by_hand)), atol=1e-5)
+        by_hand = NormalsSolver(V_unit, m.F, 4.0, local_step="gis")(P.double()).numpy()
+    np.testing.assert_allclose(at4, m.to_file_order(transform.invert(by_hand)), atol=1e-5)
 
 
 def test_lambda_on_a_jacobian_run_or_a_bad_lambda_is_one_line(tmp_path, ball, capsys):

@@ -9,7 +9,9 @@ from __future__ import annotations
 import igl
 import numpy as np
 
-from ..geometry.intersections import find_intersections, intersecting_pairs, pairs_not_in
+from ..geometry.intersections import intersecting_pairs, pairs_not_in
+from ..geometry.orientation import flipped_faces
+from ..geometry.source_crossings import find_intersections, source_crossings
 
 __all__ = ["metrics_report", "self_intersections", "face_orientation", "distortion", "chamfer", "sample_surface",
            "volume", "aspect_ratio", "chamfer_to_cube", "mesh_metrics", "geometry_in_style",
@@ -37,9 +39,7 @@ def face_orientation(V, F, V_source=None, eps: float = 1e-12) -> dict:
     diag2 = float(np.sum(np.ptp(V, axis=0) ** 2))
     out = {"degenerate_faces": int((area <= eps * diag2).sum())}
     if V_source is not None:
-        S = np.asarray(V_source, dtype=np.float64)
-        N0 = np.cross(S[F[:, 1]] - S[F[:, 0]], S[F[:, 2]] - S[F[:, 0]])
-        out["flipped_faces"] = int(((N * N0).sum(1) < 0).sum())
+        out["flipped_faces"] = flipped_faces(V_source, V, F)
     return out
 
 
@@ -300,8 +300,8 @@ def mesh_metrics(V, F, V_source=None) -> dict:
     """Everything ``mideform metrics`` prints for one mesh (and its source, same connectivity).
 
     With a source also: "new_self_intersections" (pairs the source has not, as
-    ``geometry.intersections.new_pairs``, and the intersections that touch none of the source's,
-    as ``find_intersections``: what ``deform`` moves back), "distortion", "geometry_in_style",
+    ``geometry.intersections.new_pairs``, and the new intersections: pairs not near a crossing
+    pair of the source, as ``find_intersections``: what ``deform`` moves back), "distortion", "geometry_in_style",
     "chamfer_to_source".
     """
     pairs = intersecting_pairs(V, F)
@@ -310,11 +310,12 @@ def mesh_metrics(V, F, V_source=None) -> dict:
     if V_source is not None:
         source_pairs = intersecting_pairs(V_source, F)
         new = pairs_not_in(pairs, source_pairs)
-        found = find_intersections(V, F, source_pairs).summary()
+        found = find_intersections(V, F, source_crossings(V_source, F, source_pairs)).summary()
         out["new_self_intersections"] = {"pairs": int(len(new)),
                                          "faces_involved": int(len(np.unique(new))) if len(new) else 0,
                                          "intersections": found["count"], "intersection_pairs": found["pairs"],
-                                         "moved_source_intersections": found["moved_source_intersections"]}
+                                         "moved_source_intersections": found["moved_source_intersections"],
+                                         "moved_source_pairs": found["moved_pairs"]}
         out["distortion"] = distortion(V_source, V, F)
         out["geometry_in_style"] = geometry_in_style(V_source, V, F)
         out["chamfer_to_source"] = chamfer(V_source, F, V, F)

@@ -4,8 +4,8 @@
 functions are pure. Reading and writing meshes is ``mideform.io``. ``normalization`` is
 re-exported here; ``jacobians``, ``poisson`` (which needs cholespy), ``normals`` (Geometry in
 Style's rotations and ARAP solve), ``shapes``, ``selection`` (--region, --anchors), ``symmetry``,
-``orientation``, ``intersections`` (self-intersections, grouped, and the new ones), ``backoff`` and
-``line_search`` (moving a result back off them) and ``inspection`` (``mideform inspect``) are
+``orientation``, ``intersections`` (self-intersections, grouped), ``source_crossings`` (which are
+new, which the source's own), ``backoff`` and ``line_search`` (moving a result back off the new ones) and ``inspection`` (``mideform inspect``) are
 imported from their modules.
 """
 from .normalization import NormalizeTransform, normalize

@@ -3,7 +3,8 @@
 A result may cross itself where its source did not. ``back_off`` keeps the edit everywhere else:
 
 1. The result (strength ``s_max``) is checked; its new intersections (``find_intersections``:
-   ones that touch none of the source's own) are what must go. None: the result is kept.
+   crossing pairs that are not near a crossing pair of the source) are what must go. None: the
+   result is kept.
 2. Around each new intersection a *site* is drawn: the vertices within geodesic distance R of its
    faces and their one ring (Dijkstra along the edges of the source), with a weight
    w = 1 − smoothstep(d / R), 1 there and 0 from R on. R is ``radius`` of the box diagonal, and at least twice the
@@ -36,9 +37,10 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from .intersections import (Intersections, _incidence, _near, find_intersections, intersecting_pairs, pairs_not_in,
-                            welded_faces)
+from .intersections import _incidence, _near, pairs_not_in, welded_faces
 from .line_search import backtrack, check_search
+from .orientation import flipped_faces
+from .source_crossings import Intersections, find_intersections, source_crossings
 
 __all__ = ["back_off", "Backoff", "strength_field", "site_weights", "RADIUS", "GROWTH"]
 
@@ -65,6 +67,8 @@ class Backoff:
     new_pairs_before, new_pairs_after : int, crossing pairs the source does not have (a set
         difference) at ``s_max`` and in the mesh written (the source's own intersections moved)
     kept : float, |V − V₀| / |V_raw − V₀| (Frobenius): how much of the edit is kept
+    flipped_before, flipped_after : int, faces whose normal points against the source's, at
+        ``s_max`` and in the mesh written (as written: the file's frame and faces)
     full : float, the share of faces at full strength
     radius : float or None, the largest falloff radius of the sites (unit frame) when local
     checked : list of (strength label, new pairs) in the order checked
@@ -83,6 +87,8 @@ class Backoff:
     new_pairs_after: int
     kept: float
     full: float
+    flipped_before: int = 0
+    flipped_after: int = 0
     radius: float | None = None
     checked: list = field(default_factory=list)
     where: dict = field(default_factory=dict)
@@ -91,7 +97,8 @@ class Backoff:
         """JSON-ready: the strengths, the pair counts, the new intersections, what was kept."""
         return {"s": self.s, "s_max": self.s_max, "s_dirty": self.s_dirty, "mode": self.mode,
                 "new_pairs_before": self.new_pairs_before, "new_pairs_after": self.new_pairs_after,
-                "source_pairs": int(len(self.before.source_pairs)),
+                "source_pairs": int(len(self.before.source_pairs)), "result_pairs": int(len(self.after.pairs)),
+                "flipped_faces_before": self.flipped_before, "flipped_faces": self.flipped_after,
                 "new_intersections": self.where or self.before.summary(),
                 "new_intersections_after": self.after.new_count, "full_strength_share": round(self.full, 6),
                 "lowest_strength": self.s, "kept": round(self.kept, 6), "radius": self.radius,
@@ -172,13 +179,15 @@ def back_off(vertices_at: Callable, F, V_source, domain: str, s_max: float = 1.0
     V0 = np.asarray(V_source, dtype=np.float64)
     written = as_written if as_written is not None else (lambda X: np.asarray(X, dtype=np.float64))
     W0 = np.asarray(written(V0), dtype=np.float64)
-    source = intersecting_pairs(W0, F_check) if source_pairs is None else np.asarray(source_pairs).reshape(-1, 2)
     F_link = welded_faces(W0, F_check)  # rings over the source's seams
+    crossings = source_crossings(W0, F_check, None if source_pairs is None else np.asarray(source_pairs).reshape(-1, 2),
+                                 F_link=F_link)
+    source = crossings.pairs
     near = _near(F_link, len(W0))
     checked: list = []
 
     def check_mesh(V, label) -> Intersections:
-        found = find_intersections(np.asarray(written(V), dtype=np.float64), F_check, source, near, F_link)
+        found = find_intersections(np.asarray(written(V), dtype=np.float64), F_check, crossings, near, F_link)
         checked.append((label, int(len(found.new_pairs()))))
         return found
 
@@ -192,7 +201,9 @@ def back_off(vertices_at: Callable, F, V_source, domain: str, s_max: float = 1.0
     def done(V, after, strength, mode, s, s_dirty, R=None) -> Backoff:
         return Backoff(V, strength, mode, s_max, float(s), s_dirty, before, after,
                        int(len(pairs_not_in(before.pairs, source))), int(len(pairs_not_in(after.pairs, source))),
-                       _kept(V, V_raw, V0), _full_share(strength, F, domain, s_max), R, checked, where)
+                       _kept(V, V_raw, V0), _full_share(strength, F, domain, s_max),
+                       flipped_faces(W0, written(V_raw), F_check), flipped_faces(W0, written(V), F_check),
+                       R, checked, where)
 
     if allow or before.new_count == 0:
         return done(V_raw, before, s_max, "allowed" if allow else "clean", s_max, None)
@@ -217,7 +228,7 @@ def back_off(vertices_at: Callable, F, V_source, domain: str, s_max: float = 1.0
             return done(V, after, strength, "local", float(strength.min()), float(s_max * sigma_dirty[k]),
                         float(R.max()))
     line = backtrack(vertices_at, F_check, V0, s_max=s_max, tol=tol, as_written=as_written, coarse=coarse,
-                     source_pairs=source)
+                     crossings=crossings)
     checked.extend(line.checked)
     V = V0.copy() if line.s == 0.0 else np.asarray(vertices_at(line.s), dtype=np.float64)
     after = check_mesh(V, "global verify")

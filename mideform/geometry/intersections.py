@@ -1,31 +1,25 @@
-"""Self-intersections of a triangle mesh: the crossing face pairs, grouped into intersections, and
-the intersections a deformation added.
+"""Self-intersections of a triangle mesh: the crossing face pairs, grouped into intersections.
 
 ``intersecting_pairs`` lists the face pairs that cross (libigl's exact predicates). Pairs are
 grouped into *intersections*: connected sets of pairs, linked where their faces share a vertex or
 lie within one ring of each other (``group_pairs``), so that the curve along which one part
-crosses another is one intersection however many faces it runs through. ``find_intersections``
-says which intersections of a deformed mesh are *new*: those that touch none of the source's own
-intersecting faces (within one ring). One that does is the source's intersection moved, grown or
-shrunk. For a source without self-intersections every crossing pair is new, which is the strict
-rule. ``new_pairs`` is the plain set difference of face pairs (what ``mideform metrics`` also
-reports). ``obj_written`` rounds positions as an OBJ written by ``mideform.io`` holds them, so a
-check can run on the coordinates of the file. The search back towards the source is
-``geometry.backoff``.
+crosses another is one intersection however many faces it runs through. Which crossings of a
+deformed mesh are new and which are its source's own is ``geometry.source_crossings``.
+``new_pairs`` is the plain set difference of face pairs (what ``mideform metrics`` also reports).
+``obj_written`` rounds positions as an OBJ written by ``mideform.io`` holds them, so a check can
+run on the coordinates of the file. The search back towards the source is ``geometry.backoff``.
 
 ``V`` is an (n,3) float array of positions, ``F`` an (m,3) int array of vertex indices.
 """
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import igl.predicates
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-__all__ = ["intersecting_pairs", "new_pairs", "pairs_not_in", "group_pairs", "find_intersections", "Intersections",
-           "welded_faces", "obj_written", "OBJ_DIGITS"]
+__all__ = ["intersecting_pairs", "new_pairs", "pairs_not_in", "group_pairs", "linked_faces", "welded_faces",
+           "obj_written", "OBJ_DIGITS"]
 
 OBJ_DIGITS = 17  # significant digits of an OBJ position as mideform.io writes it (write_obj, write_obj_like)
 
@@ -140,8 +134,6 @@ def obj_written(V, digits: int = OBJ_DIGITS) -> np.ndarray:
     return np.array([float(f"{x:.{int(digits)}g}") for x in V.ravel()], dtype=np.float64).reshape(V.shape)
 
 
-
-
 def _near(F, n_verts: int | None = None) -> sp.csr_matrix:
     """(n,n) bool: vertices within one ring of each other, the diagonal included."""
     F = np.asarray(F, dtype=np.int64)
@@ -203,99 +195,3 @@ def group_pairs(pairs, F, near: sp.csr_matrix | None = None) -> tuple[np.ndarray
     renumber = np.empty(face_label.max() + 1, dtype=np.int64)
     renumber[first[np.sort(order)]] = np.arange(len(order))
     return renumber[first], int(len(order))
-
-
-@dataclass(frozen=True)
-class Intersections:
-    """The intersections of a deformed mesh, each marked new or the source's own (moved).
-
-    Attributes
-    ----------
-    pairs : (k,2) int64 array, every crossing face pair (i < j), as ``intersecting_pairs``
-    labels : (k,) int64 array, the intersection of each pair (``group_pairs``)
-    new : (g,) bool array, per intersection: True when it touches none of the source's
-        intersecting faces (within one ring), False when it is one of the source's moved, grown or
-        shrunk
-    source_pairs : (j,2) int64 array, the source's own crossing pairs
-    """
-
-    pairs: np.ndarray
-    labels: np.ndarray
-    new: np.ndarray
-    source_pairs: np.ndarray
-
-    @property
-    def count(self) -> int:
-        return int(len(self.new))
-
-    @property
-    def new_count(self) -> int:
-        return int(self.new.sum())
-
-    def new_pairs(self) -> np.ndarray:
-        """(k',2) the pairs of the new intersections (all pairs for a source without any)."""
-        return self.pairs[self.new[self.labels]] if len(self.pairs) else self.pairs
-
-    def group(self, g: int) -> np.ndarray:
-        """(k_g,2) the pairs of intersection g."""
-        return self.pairs[self.labels == g]
-
-    def faces(self, g: int) -> np.ndarray:
-        """The faces of intersection g, sorted."""
-        return np.unique(self.group(g))
-
-    def new_groups(self) -> list[int]:
-        return [int(g) for g in np.flatnonzero(self.new)]
-
-    def summary(self, V=None, F=None, listed: int = 10) -> dict:
-        """JSON-ready counts: new intersections (count, pairs, faces) and the source's moved ones;
-        with the mesh (V (n,3), F (m,3)) also where the first ``listed`` new ones are (the centroid
-        of their faces' corners), largest first."""
-        new = self.new_pairs()
-        moved = self.pairs[~self.new[self.labels]] if len(self.pairs) else self.pairs
-        out = {"count": self.new_count, "pairs": int(len(new)),
-               "faces": int(len(np.unique(new))) if len(new) else 0,
-               "moved_source_intersections": int(self.count - self.new_count), "moved_pairs": int(len(moved))}
-        if V is not None:
-            groups = sorted(self.new_groups(), key=lambda g: -len(self.group(g)))[:listed]
-            out["where"] = [{"pairs": int(len(self.group(g))), "faces": int(len(self.faces(g))),
-                             "at": [round(float(x), 6) for x in np.asarray(V)[np.asarray(F)[self.faces(g)]]
-                                    .reshape(-1, 3).mean(axis=0)]} for g in groups]
-        return out
-
-
-def find_intersections(V, F, source_pairs, near: sp.csr_matrix | None = None, F_link=None) -> Intersections:
-    """The intersections of (V, F), each new or the source's own.
-
-    An intersection is new when none of its faces is, shares a vertex with, or lies within one
-    ring of a face that crosses in the source. A source without self-intersections makes every
-    pair new (the strict rule: exactly ``intersecting_pairs(V, F)``).
-
-    Parameters
-    ----------
-    V : (n,3) float array, the deformed mesh
-    F : (m,3) int array
-    source_pairs : (j,2) int array, ``intersecting_pairs`` of the source (same F)
-    near : optional ``_near(F_link)``
-    F_link : (m,3) int array, the connectivity rings are taken on (default ``welded_faces(V, F)``;
-        a caller checking many meshes of one source passes the source's, so that a seam stays one)
-
-    Returns
-    -------
-    Intersections
-    """
-    F = np.asarray(F, dtype=np.int64)
-    source_pairs = np.asarray(source_pairs, dtype=np.int64).reshape(-1, 2)
-    pairs = intersecting_pairs(V, F)
-    F_link = welded_faces(V, F) if F_link is None else np.asarray(F_link, dtype=np.int64)
-    if len(pairs) and near is None:
-        near = _near(F_link, len(V))
-    labels, count = group_pairs(pairs, F_link, near)
-    new = np.ones(count, dtype=bool)
-    if count and len(source_pairs):
-        faces = np.unique(pairs)
-        touching = np.asarray(linked_faces(faces, np.unique(source_pairs), F_link, near).sum(axis=1)).ravel() > 0
-        touched = np.zeros(F.shape[0], dtype=bool)
-        touched[faces[touching]] = True
-        np.logical_and.at(new, labels, ~touched[pairs].any(axis=1))
-    return Intersections(pairs, labels, new, source_pairs)

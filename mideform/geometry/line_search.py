@@ -2,7 +2,7 @@
 
 ``backtrack`` searches the straight line from the source (strength 0) to the result (strength
 ``s_max``) for the strongest mesh verified to add no new self-intersection (``find_intersections``:
-one that touches none of the source's own). ``geometry.backoff`` calls it when moving back
+a crossing pair that is not near one of the source's own). ``geometry.backoff`` calls it when moving back
 locally cannot clear the result.
 
 ``V`` is an (n,3) float array of positions, ``F`` an (m,3) int array of vertex indices.
@@ -14,7 +14,8 @@ from typing import Callable
 
 import numpy as np
 
-from .intersections import _near, find_intersections, intersecting_pairs, welded_faces
+from .intersections import _near, intersecting_pairs, welded_faces
+from .source_crossings import SourceCrossings, find_intersections, source_crossings
 
 __all__ = ["backtrack", "Backtrack", "check_search"]
 
@@ -79,7 +80,7 @@ def check_search(s_max, tol, coarse) -> tuple[float, float, int]:
 
 def backtrack(vertices_at: Callable[[float], np.ndarray], F, V_source, s_max: float = 1.0, tol: float = 1 / 64,
               as_written: Callable[[np.ndarray], np.ndarray] | None = None, coarse: int = 8,
-              source_pairs=None) -> Backtrack:
+              source_pairs=None, crossings: SourceCrossings | None = None) -> Backtrack:
     """The strongest mesh on the line from the source to the result verified to add no self-intersections.
 
     The mesh at ``s_max`` is checked first; if it adds no new intersection (``find_intersections``:
@@ -116,6 +117,8 @@ def backtrack(vertices_at: Callable[[float], np.ndarray], F, V_source, s_max: fl
     coarse : int >= 1
         Steps of the downward scan before the bisection.
     source_pairs : (j,2) int array, the source's crossing pairs as written, if the caller has them.
+    crossings : ``source_crossings`` of the source as written, if the caller has them (then
+        ``source_pairs`` is not read).
 
     s = 0 stands for the source itself: the caller writes ``V_source`` there (``vertices_at(0)``
     may differ from it by rounding).
@@ -133,8 +136,11 @@ def backtrack(vertices_at: Callable[[float], np.ndarray], F, V_source, s_max: fl
     F = np.ascontiguousarray(F, dtype=np.int64)
     written = as_written if as_written is not None else (lambda V: np.asarray(V, dtype=np.float64))
     V0 = np.asarray(written(np.asarray(V_source, dtype=np.float64)), dtype=np.float64)
-    source = intersecting_pairs(V0, F) if source_pairs is None else np.asarray(source_pairs).reshape(-1, 2)
     F_link = welded_faces(V0, F)
+    if crossings is None:
+        crossings = source_crossings(V0, F, None if source_pairs is None else np.asarray(source_pairs).reshape(-1, 2),
+                                     F_link=F_link)
+    source = crossings.pairs
     near = _near(F_link, len(V0))
     checked: list[tuple[float, int]] = []
 
@@ -142,7 +148,7 @@ def backtrack(vertices_at: Callable[[float], np.ndarray], F, V_source, s_max: fl
         V = np.asarray(written(np.asarray(vertices_at(s), dtype=np.float64)), dtype=np.float64)
         if V.shape != V0.shape:
             raise ValueError(f"vertices_at({s}) has shape {V.shape}, the source {V0.shape}")
-        found = find_intersections(V, F, source, near, F_link).new_pairs()
+        found = find_intersections(V, F, crossings, near, F_link).new_pairs()
         checked.append((s, int(len(found))))
         return found
 

@@ -1,4 +1,5 @@
-"""Face orientation for rendering: ``outward_faces`` turns every face of a closed part outwards.
+"""Face orientation: ``outward_faces`` turns every face of a closed part outwards for rendering;
+``flipped_faces`` counts the faces a deformation turned over.
 
 Mitsuba's projective integrator takes a face's orientation into its silhouette gradients. With a
 part's faces turned inwards (a negative signed volume, as many exported meshes have), the image is
@@ -13,7 +14,7 @@ from __future__ import annotations
 import igl
 import numpy as np
 
-__all__ = ["outward_faces", "signed_volumes"]
+__all__ = ["outward_faces", "signed_volumes", "flipped_faces"]
 
 
 def signed_volumes(V: np.ndarray, F: np.ndarray, labels: np.ndarray) -> np.ndarray:
@@ -42,3 +43,15 @@ def outward_faces(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     flip = inward[parts]
     FF[flip] = FF[flip][:, ::-1]
     return FF
+
+
+def flipped_faces(V_source, V, F) -> int:
+    """How many faces of (V, F) have a normal that points against the same face's in (V_source, F).
+
+    V_source, V : (n,3) float arrays; F : (m,3) int array. A face that degenerates to a line or a
+    point (a zero normal) is not counted.
+    """
+    V_source, V, F = np.asarray(V_source, dtype=np.float64), np.asarray(V, dtype=np.float64), np.asarray(F)
+    N0 = np.cross(V_source[F[:, 1]] - V_source[F[:, 0]], V_source[F[:, 2]] - V_source[F[:, 0]])
+    N = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    return int(((N * N0).sum(axis=1) < 0).sum())

@@ -21,7 +21,7 @@ from ..geometry.normals import NormalsSolver
 from ..geometry.poisson import PoissonSolver
 from .constraints import Constraints
 
-__all__ = ["JacobianField", "VertexOffsets", "NormalField", "PARAMETERIZATIONS", "make_parameterization"]
+__all__ = ["JacobianField", "VertexOffsets", "NormalField", "PARAMETERIZATIONS", "LAMBDA_UNITS", "make_parameterization"]
 
 
 class JacobianField:
@@ -106,7 +106,8 @@ class NormalField:
 
     solver : the ``NormalsSolver`` of the source mesh (λ and the constraints' fixed vertices in
     it). The parameter (n,3) starts at the source's area-weighted normals, the ones the local step
-    uses, so iteration 0 is the identity; it is normalised before the local step (a copy: the leaf
+    uses, so with the minimiser iteration 0 is the identity (Geometry in Style's step already turns
+    some vertices there, as theirs does); it is normalised before the local step (a copy: the leaf
     itself is not renormalised in place). With ``--symmetry`` the targets are mirrored before the
     local step (t_i and R t_pair(i) averaged) and the displacements after the solve, as for the
     others. The identity regulariser sees J = G V on the free faces. The solve runs on the CPU in
@@ -181,27 +182,32 @@ class NormalField:
             return self._placed(self.solver.vertices_from_rotations(torch.from_numpy(Rs))).numpy()
 
     def report(self) -> dict:
-        return {"kind": "normals", "lambda": self.solver.lam, "centring": "rescale" if self.rescale else "centroid"}
+        return {"kind": "normals", "lambda": self.solver.lam, "lambda_units": LAMBDA_UNITS,
+                "local_step": self.solver.local_step, "centring": "rescale" if self.rescale else "centroid"}
 
 
 PARAMETERIZATIONS = {"jacobians": JacobianField, "vertices": VertexOffsets, "normals": NormalField}
+LAMBDA_UNITS = "cot"  # λ of the normals in Geometry in Style's units (edge weights cot α + cot β)
 
 
 def make_parameterization(kind: str, V0, F, constraints: Constraints | None = None, device=None,
-                          normals_lambda: float = 8.0, normals_centring: str = "centroid"):
+                          normals_lambda: float = 8.0, normals_centring: str = "centroid",
+                          normals_local_step: str = "gis"):
     """The parameterisation named ``kind`` ("jacobians", "vertices" or "normals") of the source mesh.
 
     V0 : (n,3) float array (unit frame); F : (m,3) int; constraints : fixed vertices, free faces,
     symmetry (none by default); device : where its tensors and the Poisson solve live (default
-    cpu); normals_lambda, normals_centring : λ of the normals' local step and their centring
-    ("centroid" or "rescale", ``NormalField``). Builds and prefactors its system once.
+    cpu); normals_lambda, normals_centring, normals_local_step : λ of the normals' local step (in
+    Geometry in Style's units), their centring ("centroid" or "rescale", ``NormalField``) and their
+    local step ("gis" or "minimiser", ``NormalsSolver``). Builds and prefactors its system once.
     """
     if kind not in PARAMETERIZATIONS:
         raise ValueError(f"param={kind!r}: choose one of {', '.join(PARAMETERIZATIONS)}")
     fixed = None if constraints is None else constraints.fixed
     V0_t = torch.tensor(np.asarray(V0), dtype=torch.float32, device=device)
     if kind == "normals":
-        return NormalField(NormalsSolver(V0, F, normals_lambda, fixed), V0_t, constraints, normals_centring == "rescale")
+        return NormalField(NormalsSolver(V0, F, normals_lambda, fixed, normals_local_step), V0_t, constraints,
+                           normals_centring == "rescale")
     solver = PoissonSolver(V0, F, fixed=fixed, device=device)
     return PARAMETERIZATIONS[kind](solver, V0_t, constraints)
 

@@ -60,6 +60,10 @@ def _read_run(run_dir: Path):
     try:
         meta = json.loads((run_dir / RUN_FILE).read_text())
         known = {k: v for k, v in meta["config"].items() if k in DeformConfig.__dataclass_fields__}
+        if known.get("param") == "normals" and "units" not in meta:
+            # written before λ took Geometry in Style's units: libigl's weights, ½(cot α + cot β), and the
+            # minimiser, the one step there was; the same energy is λ × 2 in their units
+            known.update(normals_lambda=2.0 * float(known.get("normals_lambda", 8.0)), normals_local_step="minimiser")
         cfg = DeformConfig(**known)
     except FileNotFoundError:
         raise RunError(f"{run_dir}: no {RUN_FILE}; give the folder of a mideform deform run") from None
@@ -86,13 +90,15 @@ def _signed(record: dict, sign: float) -> dict:
 
 
 def apply_run(run_dir, strengths, out, *, images: bool = True, allow_intersections: bool = False,
-              lam: float | None = None) -> dict:
+              lam: float | None = None, local_step: str | None = None) -> dict:
     """Write the run in ``run_dir`` at each strength in ``strengths`` (list of floats) to ``out``.
 
     out : the mesh file for one strength; for several, ``<stem>_s<value>.obj`` beside it and,
     with ``images``, ``<stem>_strip.png`` (the meshes left to right in correspondence colours).
     allow_intersections : write each strength as asked even where it adds self-intersections.
-    lam : for a ``--param normals`` run, the λ to solve its normals at (None: the run's own).
+    lam : for a ``--param normals`` run, the λ to solve its normals at, in Geometry in Style's units
+    (None: the run's own; a run folder written before those units replays as it was made).
+    local_step : for a ``--param normals`` run, "gis" or "minimiser" (None: the run's own).
     Returns {"parameterization": {"kind", and "lambda" for normals}, "outputs": [paths], "strengths": asked, "written": per strength the lowest strength
     written anywhere (lowered where it added self-intersections), "intersections": per strength
     the search's record (None for 0), "solve_s": [seconds per strength], "strip": path or None}.
@@ -106,13 +112,17 @@ def apply_run(run_dir, strengths, out, *, images: bool = True, allow_intersectio
             raise ConfigError(f"--lambda {lam:g}: only a --param normals run has a λ; {run_dir} is a --param {cfg.param} run")
         if not (np.isfinite(lam) and lam >= 0):
             raise ConfigError(f"--lambda {lam}: give a finite weight >= 0 (the run's own: {cfg.normals_lambda:g})")
+    if local_step is not None and cfg.param != "normals":
+        raise ConfigError(f"--normals-local-step {local_step}: only a --param normals run has one; {run_dir} is a "
+                          f"--param {cfg.param} run")
     wanted = Path(result_name(loaded)).suffix
     if out.suffix.lower() != wanted and not (loaded.gltf is not None and out.suffix.lower() in GLTF_EXTENSIONS):
         raise ConfigError(f"--out {out}: the run's input is written as {wanted}; give a file name ending in {wanted}")
     V_unit, transform = normalize(loaded.V, up=cfg.up)
     field = make_parameterization(cfg.param, V_unit, loaded.F, constraints_for(cfg, loaded, transform),
                                   normals_lambda=cfg.normals_lambda if lam is None else lam,
-                                  normals_centring=cfg.normals_centring)
+                                  normals_centring=cfg.normals_centring,
+                                  normals_local_step=local_step or cfg.normals_local_step)
     if param.shape != field.parameter.shape:
         raise RunError(f"{run_dir}: the checkpoint does not fit the mesh {loaded.path} (was it changed?)")
     paths, times, meshes, written, records = strength_paths(out, strengths), [], [], [], []

@@ -40,7 +40,8 @@ def assemble(V, F, config, encoder, constraints: Constraints | None = None, imag
     precision = encoder_precision(config.precision, name)
     F_out = outward_faces(np.asarray(V, dtype=np.float32), F)  # for the scenes: silhouette gradients need it
     param = make_parameterization(config.param, V, F, constraints, device=torch.device(name),
-                                  normals_lambda=config.normals_lambda, normals_centring=config.normals_centring)
+                                  normals_lambda=config.normals_lambda, normals_centring=config.normals_centring,
+                                  normals_local_step=config.normals_local_step)
     kw = dict(scene=config.scene, res=config.res, spp=config.spp, sppp=config.sppp, device=name,
               background=config.background, tone=config.tone, outward=False)
     imaging = ImageFormation(V, F_out, **kw)

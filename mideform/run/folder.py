@@ -24,7 +24,9 @@ class RunError(ValueError):
 
 
 def run_identity(cfg: DeformConfig, mesh_label: str) -> dict:
-    return {"mideform": __version__, "mesh": mesh_label, "config": cfg.to_dict()}
+    """What ``config.json`` holds: the version, the mesh, the settings, and the units its numbers are in
+    (λ of the normals in Geometry in Style's, cot α + cot β; a folder without ``units`` predates them)."""
+    return {"mideform": __version__, "mesh": mesh_label, "config": cfg.to_dict(), "units": {"normals_lambda": "cot"}}
 
 
 def prepare_out(out: Path, identity: dict, resume: bool) -> bool:

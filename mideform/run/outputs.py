@@ -83,14 +83,28 @@ def untangled(loaded, transform, V_source, vertices_at, s_max: float = 1.0, allo
 
 
 def backoff_note(record: dict, what: str) -> str | None:
-    """One line for the user about what the intersection check did to ``what``, or None if nothing."""
+    """One line for the user about what the intersection check did to ``what``, or None if nothing:
+    new intersections moved back or kept, the source's own crossings moved (clean), faces flipped."""
+    text = _backoff_text(record, what)
+    flipped = record.get("flipped_faces", 0)
+    if flipped:
+        faces = f"{flipped} face{'s' if flipped != 1 else ''} turned over against the source's"
+        text = f"{text}; {faces}" if text else f"{what}: {faces}"
+    return text
+
+
+def _backoff_text(record: dict, what: str) -> str | None:
     new = record.get("new_intersections", {})
     n = new.get("count", 0)
     things = f"{n} new self-intersection{'s' if n != 1 else ''}"
     if record["mode"] == "allowed":
         return None if not n else f"{what} has {things} ({new['pairs']} face pairs) the source does not (kept: --allow-intersections)"
     if record["mode"] == "clean":
-        return None
+        source, result = record.get("source_pairs", 0), record.get("result_pairs", 0)
+        if source == 0 or (result == source and record.get("new_pairs_after", 0) == 0):
+            return None
+        return (f"{what}: no new self-intersection; the source's own crossings moved with the edit: "
+                f"{source} crossing face pairs in the source, {result} in the result")
     kept = f"the edit kept to {record['kept']:.2f} of its size"
     if record["mode"] == "local":
         return (f"{what}: {things} moved back locally: {100 * record['full_strength_share']:.0f} % of the faces at "
