@@ -230,7 +230,7 @@ def determinism() -> str:
 
 def self_intersecting() -> str:
     r = _json("self_intersecting.json")
-    measures = {"tall": "height/width ×", "region": "largest move in the region, of the diagonal"}
+    measures = {"tall": "height/width ×", "crumple": "height/width ×", "region": "largest move in the region, of the diagonal"}
     lines = [_row(["mesh", "run", "seed", "source intersections (pairs)", "new pairs as a set", "new intersections",
                    "written", "lowest strength", "faces at full strength", "edit kept", "measure", "raw", "written"]),
              "|---|---|---:|---:|---:|---:|---|---:|---:|---:|---|---:|---:|"]
