@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from .intersections import _near, intersecting_pairs, welded_faces
+from .intersections import _near, welded_faces
 from .source_crossings import SourceCrossings, find_intersections, source_crossings
 
 __all__ = ["backtrack", "Backtrack", "check_search"]
