@@ -36,11 +36,10 @@ import numpy as np
 
 import mideform
 from mideform.evaluate.metrics import aspect_ratio
-import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
 from mideform.geometry.intersections import group_pairs, intersecting_pairs, welded_faces
-from mideform.geometry.source_crossings import NEAR_RADIUS
+from mideform.geometry.source_crossings import NEAR_RADIUS, edge_graph
 from mideform.geometry.orientation import flipped_faces
 from mideform.geometry.shapes import cube, icosphere
 from mideform.io import load_mesh, write_obj
@@ -98,9 +97,7 @@ def pair_radii(V0, V, F) -> np.ndarray:
     if len(pairs) == 0 or len(source) == 0:
         return np.full(len(pairs), np.inf)
     FL = welded_faces(V0, F)
-    E = np.unique(np.sort(np.concatenate([FL[:, [0, 1]], FL[:, [1, 2]], FL[:, [2, 0]]]), axis=1), axis=0)
-    graph = sp.csr_matrix((np.maximum(np.linalg.norm(V0[E[:, 0]] - V0[E[:, 1]], axis=1), 1e-300), (E[:, 0], E[:, 1])),
-                          shape=(len(V0), len(V0)))
+    graph = edge_graph(V0, FL)
     faces = np.unique(source)
     corners = np.unique(FL[faces])
     to_face = dijkstra(graph, directed=False, indices=corners)[:, FL].min(axis=2)  # (corners, m): nearest corner

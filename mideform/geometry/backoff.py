@@ -40,7 +40,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from .intersections import _incidence, _near, pairs_not_in, welded_faces
 from .line_search import backtrack, check_search
 from .orientation import flipped_faces
-from .source_crossings import Intersections, find_intersections, source_crossings
+from .source_crossings import Intersections, edge_graph, find_intersections, source_crossings
 
 __all__ = ["back_off", "Backoff", "strength_field", "site_weights", "RADIUS", "GROWTH"]
 
@@ -116,9 +116,7 @@ def site_weights(V, F, seeds: list[np.ndarray], radius) -> list[tuple[np.ndarray
     radii = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(seeds),))
     if not (np.isfinite(radii).all() and (radii > 0).all()):
         raise ValueError(f"radius={radius}: give distances > 0")
-    E = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)  # each edge once
-    length = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
-    graph = sp.csr_matrix((np.maximum(length, 1e-300), (E[:, 0], E[:, 1])), shape=(len(V), len(V)))
+    graph = edge_graph(V, F)
     out = []
     for s, r in zip(seeds, radii):
         d = dijkstra(graph, directed=False, indices=np.unique(s), limit=r, min_only=True)

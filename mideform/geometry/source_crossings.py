@@ -28,7 +28,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from .intersections import _incidence, _near, group_pairs, intersecting_pairs, welded_faces
 
-__all__ = ["NEAR_RADIUS", "SourceCrossings", "source_crossings", "Intersections", "find_intersections"]
+__all__ = ["NEAR_RADIUS", "SourceCrossings", "source_crossings", "Intersections", "find_intersections", "edge_graph"]
 
 NEAR_RADIUS = 0.2  # how far a source crossing may slide, as a fraction of the source's box diagonal
 
@@ -99,7 +99,7 @@ def source_crossings(V_source, F, pairs=None, radius: float = NEAR_RADIUS, F_lin
         return SourceCrossings(pairs, faces, np.zeros(0, np.int64), sp.csr_matrix((len(F), 0), dtype=bool),
                                sp.csr_matrix((0, 0), dtype=bool), distance)
     n = len(V)
-    graph = _edge_graph(V, F_link)
+    graph = edge_graph(V, F_link)
     cluster = _clusters(graph, F_link[faces], 0.25 * distance)
     c = int(cluster.max()) + 1
     of = np.searchsorted(faces, pairs)  # the pairs' faces as rows of ``faces``
@@ -120,8 +120,8 @@ def source_crossings(V_source, F, pairs=None, radius: float = NEAR_RADIUS, F_lin
     return SourceCrossings(pairs, faces, cluster, zone.tocsr(), partner, distance)
 
 
-def _edge_graph(V, F) -> sp.csr_matrix:
-    """(n,n) the edges of (V, F), each once, weighted by length (Dijkstra's graph)."""
+def edge_graph(V, F) -> sp.csr_matrix:
+    """(n,n) the edges of (V, F) (n,3 float; m,3 int), each once, weighted by length: Dijkstra's graph."""
     n = len(V)
     E = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
     length = np.maximum(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1), 1e-300)

@@ -117,7 +117,7 @@ def apply_saved_deformation(path, strengths, out, *, lam: float | None = None, l
     """
     import time
 
-    from .apply import strength_paths
+    from .apply import _signed, strength_paths
 
     out = Path(out)
     if out.suffix.lower() not in WRITERS:
@@ -158,10 +158,7 @@ def apply_saved_deformation(path, strengths, out, *, lam: float | None = None, l
             sign = 1.0 if s > 0 else -1.0
             found = back_off(lambda u: vertices_at(sign * np.asarray(u)), saved.F, V_source, "vertices", s_max=abs(s),
                              source_pairs=source_pairs, allow=allow_intersections)
-            V, record = found.V, found.summary()
-            if sign < 0:
-                record = dict(record, **{k: -record[k] for k in ("s", "s_max", "s_dirty", "lowest_strength")
-                                         if record.get(k) is not None})
+            V, record = found.V, _signed(found.summary(), sign)
             s = record["s"]
         written.append(s)
         records.append(record)
