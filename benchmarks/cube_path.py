@@ -62,8 +62,8 @@ def main():
     p.add_argument("--views", type=int, default=24)
     p.add_argument("--res", type=int, default=128)
     a = p.parse_args()
-    from mideform.guidance.encoders import load_encoder
-    from mideform.guidance.encoders.specs import bundled_encoder
+    from mideform.guidance.clip.encoders import load_encoder
+    from mideform.guidance.clip.encoders.specs import bundled_encoder
 
     if a.weights and a.encoder != "bundled":
         raise SystemExit(f"--weights are bundled-architecture weights: they go with --encoder bundled, not {a.encoder}")

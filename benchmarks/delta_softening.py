@@ -34,7 +34,7 @@ def run(softening: float, seed: int, out: Path, iters: int) -> dict:
     settings = dict(CUT, iters=iters)
     t0 = time.perf_counter()
     summary = deform(SOURCE, "a tall sphere", "a sphere", out, preset="paper", encoder="bundled", seed=seed,
-                     delta_softening=softening, progress=False, images=False, resume=True, **settings)
+                     delta_softening=softening, progress=False, figures=False, resume=True, **settings)
     rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
     V = load_mesh(out / "result.obj").V
     return {"softening": softening, "seed": seed, "height_over_width": aspect_ratio(V) / aspect_ratio(SOURCE[0]),

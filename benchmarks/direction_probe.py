@@ -13,7 +13,7 @@ plain shape looked smaller, and "a twisted chair" scored a grown chair1 0.116), 
 rendered from the demo preset's cameras (framed to the deformed shape, half of them from below and
 upside down; the plain shape framed to its own size, as a run frames its source),
 and for the sphere also blended towards the cube (the demo's "a cube" from "a sphere"),
-and for each prompt the two CLIP terms of ``guidance.losses`` are scored as a run scores them: the
+and for each prompt the two CLIP terms of ``guidance.clip.losses`` are scored as a run scores them: the
 cosine of the views to the prompt, and the directional cosine of the image change (against the
 plain shape seen from the same cameras) to the text change from "a/an X". A run driven by "a tall X"
 grows only if both columns rise with s on both sides of 1; a model whose directional column is
@@ -54,7 +54,8 @@ from mideform.io import load_mesh
 from mideform.geometry import normalize
 from mideform.geometry.jacobians import gradient_operator, jacobians
 from mideform.geometry.shapes import icosphere
-from mideform.guidance.losses import clip_loss, delta_clip_loss, identity_loss
+from mideform.guidance.clip.losses import clip_loss, delta_clip_loss
+from mideform.optimize.losses import identity_loss
 from mideform.render.cameras import sample_cameras, scaled
 from mideform.render.colour import linear_to_srgb
 from mideform.render.renderer import Renderer
@@ -192,7 +193,7 @@ def main():
             runs.append((name, frame.apply(V_file[m.vertex_map])))
     else:
         P, F0 = icosphere(3)
-    from mideform.guidance.encoders.specs import bundled_encoder
+    from mideform.guidance.clip.encoders.specs import bundled_encoder
 
     for w in a.weights:
         enc = bundled_encoder(weights=w or None)

@@ -50,7 +50,7 @@ VIEWS = 12  # views an iteration (the demo preset's: 6)
 def run_edit(path: Path, noun: str, attr: str, seed: int, out: Path, views: int = VIEWS, w_clip: float = 1.0) -> dict:
     prompt, base = f"a {attr} {noun}", f"{_article(noun)} {noun}"
     t0 = time.time()
-    deform(path, prompt, base, out, preset="demo", seed=seed, progress=False, images=False, resume=True, views=views,
+    deform(path, prompt, base, out, preset="demo", seed=seed, progress=False, figures=False, resume=True, views=views,
            w_clip=w_clip)
     src, res = load_mesh(path), load_mesh(out / "result.obj")
     return {"prompt": prompt, "seed": seed, "ratio": aspect_ratio(res.V_file) / aspect_ratio(src.V_file),

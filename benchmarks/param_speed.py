@@ -4,7 +4,7 @@
 
 Runs ``mideform bench --preset demo --param P`` in a fresh process per (round, mesh, P), the
 parameterisations alternated within each round so that a slow spell of the machine falls on all
-of them. Prints and writes (``--json``) each one's mean seconds per iteration, its ``poisson``
+of them. Prints and writes (``--json``) each one's mean seconds per iteration, its ``solve``
 stage (the solve from the parameter: the Poisson solve, the rotations and ARAP solve, or none),
 and the ratio to the Jacobians'.
 """
@@ -43,7 +43,7 @@ def main():
         base = sum(t["total"] for t in runs[s, "jacobians"]) / args.rounds
         for k in PARAMS:
             total = sum(t["total"] for t in runs[s, k]) / args.rounds
-            solve = sum(t.get("poisson", 0.0) for t in runs[s, k]) / args.rounds
+            solve = sum(t.get("solve", 0.0) for t in runs[s, k]) / args.rounds
             rows.append({"faces": 20 * 4 ** s, "param": k, "s_per_iteration": total, "solve_s": solve,
                          "ratio_to_jacobians": total / base, "peak_mib": max(t["peak_mib"] for t in runs[s, k])})
             print(f"{20 * 4 ** s:,} faces, {k}: {total:.3f} s per iteration (solve {solve:.3f} s), "

@@ -70,7 +70,7 @@ def run(prompt, out, seed, **settings) -> dict:
     "intersections" where its summary.json has that entry}.
     """
     t0 = time.perf_counter()
-    summary = deform(SOURCE, prompt, BASE_PROMPT, out, preset="demo", seed=seed, progress=False, images=False,
+    summary = deform(SOURCE, prompt, BASE_PROMPT, out, preset="demo", seed=seed, progress=False, figures=False,
                      **settings)
     record = {"seed": seed, "dir": str(out), "wall_time_s": time.perf_counter() - t0,
               "run_wall_time_s": summary.get("wall_time_s"), "iterations": summary.get("iterations_done"),

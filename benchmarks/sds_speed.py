@@ -35,8 +35,8 @@ import torch
 from mideform import __version__
 from mideform.config import DeformConfig, resolve_config
 from mideform.geometry.shapes import icosphere
-from mideform.guidance.score_model import ScoreModel
-from mideform.guidance.sds_guidance import DiffusionParts
+from mideform.guidance.diffusion.score_model import ScoreModel
+from mideform.guidance.diffusion.guidance import DiffusionParts
 from mideform.render.backend import peak_memory_mib
 from mideform.run.assemble import assemble
 
@@ -89,7 +89,7 @@ def main(argv=None):
     V, F = icosphere(3)
     if a.device == "cuda":
         torch.cuda.reset_peak_memory_stats()
-    d = assemble(V, F, cfg, None, device=a.device, diffusion=parts)
+    d = assemble(V, F, cfg, {"sds": parts}, device=a.device)
     rows = []
     for t in range(a.iters + 1):
         unet_time.clear()
@@ -99,7 +99,7 @@ def main(argv=None):
         if t > 0:
             times = dict(step.times)
             unet = sum(unet_time)
-            times["encoder_fwd"] = times.get("encoder_fwd", 0.0) - unet  # the VAE's forward and the resizes
+            times["guidance_fwd"] = times.get("guidance_fwd", 0.0) - unet  # the VAE's forward and the resizes
             rows.append({"wall_s": wall, "unet_s": unet, **times})
         print(f"iteration {t}{' (warm-up)' if t == 0 else ''}: {wall:.2f} s (UNet {sum(unet_time):.2f} s)", flush=True)
     mean = {k: float(np.mean([r.get(k, 0.0) for r in rows])) for k in rows[0]}

@@ -133,7 +133,7 @@ def _measure(kind, V0, V, region_mask):
 
 
 def one_run(name, mesh_path, V0, F, prompt, base, out, seed, kind, iters, resume=False):
-    settings = dict(preset="demo", seed=seed, progress=False, images=False, resume=resume)
+    settings = dict(preset="demo", seed=seed, progress=False, figures=False, resume=resume)
     if iters:
         settings["iters"] = iters
     if kind == "crumple":
@@ -150,7 +150,7 @@ def one_run(name, mesh_path, V0, F, prompt, base, out, seed, kind, iters, resume
     written = load_mesh(Path(out) / "result.obj").V_file
     raw_path = Path(out) / "raw.obj"
     raw_path.unlink(missing_ok=True)
-    apply_run(out, [1.0], raw_path, images=False, allow_intersections=True)
+    apply_run(out, [1.0], raw_path, figures=False, allow_intersections=True)
     raw = load_mesh(raw_path).V_file
     rec = summary["intersections"]
     slide = _radii(pair_radii(V0, raw, F))  # how far the raw result's crossings lie from the source's
@@ -158,7 +158,7 @@ def one_run(name, mesh_path, V0, F, prompt, base, out, seed, kind, iters, resume
     for s in STRENGTHS:
         path = Path(out) / f"strength_{s:g}.obj"
         path.unlink(missing_ok=True)
-        applied = apply_run(out, [s], path, images=False)["intersections"][0]
+        applied = apply_run(out, [s], path, figures=False)["intersections"][0]
         V = load_mesh(path).V_file
         at[f"{s:g}"] = {"pairs": int(len(intersecting_pairs(V, F))), "flipped_faces": flipped_faces(V0, V, F),
                         "mode": applied["mode"], "kept": applied["kept"], "s": applied["s"]}

@@ -1,4 +1,6 @@
-"""mideform: text-guided mesh deformation through per-face Jacobians (TextDeformer), on Mitsuba 3.
+"""mideform: text-guided mesh deformation on Mitsuba 3: TextDeformer's per-face Jacobians guided by
+CLIP, and Geometry in Style's per-vertex normals guided by score distillation (``docs/extending.md``
+for a guidance or a parameterisation of one's own).
 
     import mideform
     summary = mideform.deform("spot.obj", "a giraffe", "a cow", out="out/giraffe")

@@ -21,21 +21,20 @@ __all__ = ["main", "parser"]
 
 def _user_errors():
     """Exception types whose message is meant for the user (imported lazily: they pull in heavy modules)."""
-    from .io.atomic import WriteError
     from .evaluate.sweep import ManifestError
-    from .io import MeshError
-    from .guidance.encoders import EncoderError
-    from .render.backend import BackendError
-    from .render.scenes import SceneError
+    from .geometry.normals import NormalsError
     from .geometry.selection import SelectionError
     from .geometry.symmetry import SymmetryError
-    from .guidance.targets import TargetError
-    from .guidance.diffusion_models import DiffusionError
-    from .geometry.normals import NormalsError
+    from .guidance.guidance import GUIDANCES
+    from .io import MeshError
+    from .io.atomic import WriteError
+    from .render.backend import BackendError
+    from .render.scenes import SceneError
     from .run import RunError
 
-    return (MeshError, ConfigError, EncoderError, SceneError, RunError, BackendError, ManifestError, WriteError,
-            SelectionError, SymmetryError, TargetError, DiffusionError, NormalsError)
+    own = tuple(e for kind in GUIDANCES.entries() if kind.errors is not None for e in kind.errors())
+    return (MeshError, ConfigError, SceneError, RunError, BackendError, ManifestError, WriteError,
+            SelectionError, SymmetryError, NormalsError, *own)
 
 
 DEMO_PROMPT = "a tall sphere"
@@ -194,7 +193,7 @@ def _dispatch(args) -> int:
         settings = config_overrides(args)
         prompt, base_prompt = settings.pop("prompt", None), settings.pop("base_prompt", None)
         summary = deform(args.mesh, prompt, base_prompt, args.out, preset=args.preset, config_file=args.config,
-                         resume=args.resume, progress=not args.quiet, images=not args.no_images, exr=args.exr,
+                         resume=args.resume, progress=not args.quiet, figures=not args.no_images, exr=args.exr,
                          **settings)
         print(json.dumps({k: summary[k] for k in ("iterations_done", "wall_time_s", "final_losses", "outputs")}, indent=2))
         return 0
@@ -213,7 +212,7 @@ def _dispatch(args) -> int:
                                              local_step=args.normals_local_step or "gis",
                                              allow_intersections=args.allow_intersections)
         else:
-            result = apply_run(args.run_dir, strengths, args.out, images=not args.no_images,
+            result = apply_run(args.run_dir, strengths, args.out, figures=not args.no_images,
                                allow_intersections=args.allow_intersections, lam=args.lam,
                                local_step=args.normals_local_step)
         at = f" at λ {result['parameterization']['lambda']:g}" if "lambda" in result["parameterization"] else ""

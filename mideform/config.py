@@ -1,48 +1,42 @@
 """Run settings: one typed dataclass whose fields declare their own help, range and choices.
 
-Each ``DeformConfig`` field is declared once, with ``option(...)``. From that declaration come
-validation (``DeformConfig.validate``), the sweep manifest's text-to-value coercion
-(``parse_setting``), every command's flags and help text (``mideform.flags``) and the docs'
-option table. Adding a setting is one ``option(...)`` line. The presets are ``mideform.presets``.
+Each ``DeformConfig`` field is declared once, with ``options.option(...)``. The run's own settings
+are declared here (``RunSettings``); each guidance and each parameterisation declares its own
+beside its code (``GuidanceKind.settings``, ``ParameterizationKind.settings``) and is entered in
+its registry, and ``DeformConfig`` is their fields together, under the same flat names. From the
+declarations come validation (``DeformConfig.validate``, with each chosen kind's own ``check``),
+the sweep manifest's text-to-value coercion (``parse_setting``), every command's flags and help
+text (``mideform.flags``) and the docs' option table. The presets are ``mideform.presets``.
 
-Precedence, lowest first: the preset, a config file, explicit arguments.
+Precedence, lowest first: the preset, a config file, explicit arguments. A guidance that can join
+another's run (CLIP's, beside score distillation) has its terms' weights at 0 there unless the
+user gives them.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import tomllib
 import types
 import typing
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
+from . import guidance as _guidance_package  # noqa: F401  (enters the shipped guidances in GUIDANCES)
+from . import parameterization as _parameterization_package  # noqa: F401  (and the parameterisations)
+from .guidance.guidance import GUIDANCES
+from .options import ConfigError, allowed_text, option, value_ok
+from .parameterization.parameterization import PARAMETERIZATIONS
 from .presets import PRESET_USES, PRESETS
-from .render.cameras import REFERENCE_ELEV_BETA
 
-__all__ = ["DeformConfig", "PRESETS", "PRESET_USES", "resolve_config", "ConfigError", "option", "parse_setting",
-           "allowed_text", "value_ok"]
-
-
-class ConfigError(ValueError):
-    """A setting out of range or unknown; one line naming it and what is allowed."""
-
-
-def option(default, help: str, *, low=None, high=None, low_open: bool = False, choices=None, flag: str | None = None,
-           not_values: tuple = ()):
-    """A ``DeformConfig`` field with its documentation and allowed values.
-
-    low / high : inclusive bounds (``low_open``: low itself is not allowed); choices : the allowed
-    values; flag : the command-line flag when not ``--`` + the name with dashes; not_values :
-    values refused with a reason, as ((value, reason), …).
-    """
-    meta = dict(help=help, low=low, high=high, low_open=low_open, choices=choices, flag=flag, not_values=not_values)
-    return field(default=default, metadata=meta)
+__all__ = ["DeformConfig", "RunSettings", "PRESETS", "PRESET_USES", "resolve_config", "ConfigError", "option",
+           "parse_setting", "allowed_text", "value_ok"]
 
 
 @dataclass(frozen=True)
-class DeformConfig:
-    """Everything a deformation run depends on (written to ``config.json`` next to the result)."""
+class RunSettings:
+    """The settings of every run, whatever guides it and whatever it moves."""
 
     prompt: tuple[str, ...] = option((), "text describing the target shape (give it again for several targets)")
     base_prompt: str | None = option(None, "text describing the source mesh; turns on the directional (ΔCLIP) loss")
@@ -57,9 +51,6 @@ class DeformConfig:
     anchors: str | None = option(None, "vertices held in place (hard constraints): an index file or box:…, the formats of region")
     symmetry: str | None = option(None, "keep the deformation mirror-symmetric about the bounding-box centre plane "
                                         "normal to this axis of the input", choices=("x", "y", "z"))
-    encoder: str = option("auto", "encoder spec: auto (CLIP ViT-B/32 if on this machine, else bundled), ViT-B-32, "
-                                  "ViT-B-16:laion2b_s34b_b79k, ViT-B-32:/path.safetensors, bundled, "
-                                  "bundled:/path.safetensors, tiny")
     up: str = option("+y", "the input's up axis; the result is written back in the input's own frame",
                      choices=("+y", "-y", "+z", "-z", "+x", "-x"))
     iters: int = option(400, "iterations", low=1)
@@ -74,20 +65,14 @@ class DeformConfig:
     lr: float = option(0.0025, "Adam step size", low=0, low_open=True)
     lr_decay: float = option(0.0, "fraction of the run, at its end, over which the step size falls to 0 (cosine)",
                              low=0, high=1)
-    w_clip: float = option(1.0, "weight of the CLIP loss", low=0)
-    w_delta: float = option(1.0, "weight of the directional (ΔCLIP) loss", low=0)
-    delta_softening: float = option(0.1, "directional loss: the image change's norm softened to "
-                                         "sqrt(|d|² + (s·|E(source)|)²), so that its gradient stays bounded where the "
-                                         "render still equals the source (0: the reference's plain cosine)", low=0)
     alpha: float = option(4.5, "weight of the identity regulariser, the mean over all 9·m entries of (J − I)² "
                                 "(the reference's definition; its value 0.5 is the paper preset's)", low=0)
-    beta: float = option(0.5, "weight of the view-consistency loss", low=0)
     cameras: str = option("reference", "random views at the reference's distances, or framed to the mesh",
                           choices=("reference", "framed"))
     dist_max: float = option(3.5, "reference cameras: distance U(2.5, D)·half size (Geometry in Style: 3)", low=2.5)
     fov_min: float = option(30.0, "the smallest field of view drawn, degrees", low=1, high=170)
     fov_max: float = option(90.0, "the largest field of view drawn, degrees", low=1, high=170)
-    elev_beta: float = option(REFERENCE_ELEV_BETA, "view elevations Beta(1, B)·60°: 5 as the reference (10° on average), "
+    elev_beta: float = option(5.0, "view elevations Beta(1, B)·60°: 5 as the reference (10° on average), "
                                                    "2: 20°", low=0, low_open=True)
     flip_views: float = option(0.0, "share of views from below, turned upside down so that the underside is seen as "
                                     "a top (0: the reference's, all from above)", low=0, high=1)
@@ -100,54 +85,10 @@ class DeformConfig:
                                  low=0, high=90)
     param: str = option("jacobians", "what is optimised: per-face Jacobians, per-vertex offsets (the paper's "
                                      "ablation), or per-vertex target normals with a rotation per vertex and one "
-                                     "ARAP solve (Geometry in Style's)", choices=("jacobians", "vertices", "normals"))
-    normals_lambda: float = option(8.0, "target normals (param normals): the weight λ of the target normal against "
-                                        "the one-ring's edges in the local step, in Geometry in Style's units (edge "
-                                        "weights cot α + cot β: their configs' 8 is 8 here)", low=0)
-    normals_local_step: str = option("gis", "target normals (param normals): the local step's rotations: Geometry in "
-                                     "Style's published step (gis), or the true minimiser of its energy (minimiser; "
-                                     "docs/method.md)", choices=("gis", "minimiser"))
-    normals_centring: str = option("centroid", "target normals (param normals): each part kept on its source centroid, or the "
-                                   "mesh re-centred on its vertex mean and scaled to the source's box diagonal "
-                                   "(rescale, Geometry in Style's recenter_rescale)", choices=("centroid", "rescale"))
+                                     "ARAP solve (Geometry in Style's)", choices=PARAMETERIZATIONS)
     guidance: str = option("clip", "what guides the deformation: CLIP's terms, or score distillation from a diffusion "
                                    "model (sds, docs/diffusion.md: the CLIP terms are then off unless weighted)",
-                           choices=("clip", "sds"))
-    diffusion: str = option("if", "score distillation's model: if (DeepFloyd IF-I-XL), if:M, if:L, if:PATH, sd:PATH or "
-                                  "sd:ORG/NAME (Stable Diffusion 1.x/2.x)")
-    diffusion_stage2: str | None = option(None, "IF stage II for cascaded score distillation: if (IF-II-L), if:M or "
-                                                "if:PATH (none: stage I alone)")
-    diffusion_offload: str = option("none", "accelerate's CPU offload of the diffusion weights on CUDA: per model, or "
-                                            "per layer (sequential)", choices=("none", "model", "sequential"))
-    w_sds: float = option(1.0, "weight of the score-distillation loss", low=0)
-    guidance_scale: float = option(100.0, "classifier-free guidance scale s", low=0)
-    cfg_form: str = option("standard", "classifier-free guidance: ε∅ + s·(εy − ε∅) (standard), or εy + s·(εy − ε∅) "
-                                       "(gis, Geometry in Style's)", choices=("standard", "gis"))
-    t_min: float = option(0.02, "score distillation's smallest timestep, a fraction of the training steps", low=0, high=1)
-    t_max: float = option(0.98, "its largest timestep, a fraction of the training steps", low=0, high=1)
-    t_max_end: float | None = option(None, "the largest timestep at the run's end, narrowed linearly to it (none: "
-                                           "t_max throughout)", low=0, high=1)
-    stage2_weight: str = option("0.0>0.2:1000; 0.2>0.3:750", "IF stage II's weight: a number, or a schedule "
-                                "'A>B:N; …' over the iterations (Geometry in Style's)")
-    sds_passes: int = option(1, "score-distillation passes per render, each with fresh noise and an Adam step "
-                                "(Geometry in Style: 2)", low=1)
-    sds_clip: float | None = option(None, "clamp the score-distillation gradient to ±this (none: not)", low=0,
-                                    low_open=True)
-    guidance_res: int = option(0, "resize the views to this size first, bicubic and antialiased (Geometry in "
-                                  "Style: 224; 0: not)", low=0)
-    negative_prompt: str | None = option(None, "score distillation's negative prompt (none: the empty prompt)")
-    view_prompts: bool = option(False, "append DreamFusion's view words (front, side, back, overhead view) per view")
-    vc: bool = option(True, "the view-consistency loss (--no-vc: the paper's ablation)")
-    vc_stride: int = option(16, "ViT patch stride of the view-consistency tokens (paper: 8 with B/32)", low=1)
-    vc_views: int = option(2, "views per iteration that get tokens (0: all), chosen as close pairs", low=0,
-                           not_values=((1, "view consistency compares views, use 0 (all) or >= 2"),))
-    vc_every: int = option(2, "view consistency every N iterations (the token pass is the costliest stage)", low=1)
-    token_grid: str = option("exact", "view consistency's token grid: the position embedding resized to the grid "
-                             "and each vertex's continuous position (exact), or the reference's (its embedding "
-                             "resampled by the scale factor 25.1/7, vertices binned by their pixel index)",
-                             choices=("exact", "reference"))
-    vc_max_vertices: int = option(5000, "view consistency compares at most this many vertices, a fixed random subset "
-                                        "(0: all; the reference uses all)", low=0)
+                           choices=GUIDANCES)
     seed: int = option(0, "seed of the random views")
     deterministic: bool = option(False, "the same command on the same machine writes the same result, byte for byte "
                                         "(Mitsuba on one thread: slower)")
@@ -173,6 +114,10 @@ class DeformConfig:
     checkpoint_every: int = option(25, "write a checkpoint every N iterations", low=1)
     preset: str = option("cpu", "named settings under the others (the presets table of docs/options.md)", choices=tuple(PRESETS))
 
+
+class _Methods:
+    """What every ``DeformConfig`` does (its fields are collected below)."""
+
     def __post_init__(self):
         # list settings accept one value or a list (config files, the API): stored as tuples
         for f in fields(self):
@@ -180,8 +125,9 @@ class DeformConfig:
             if _kind(f) is tuple and not isinstance(v, tuple):
                 object.__setattr__(self, f.name, (v,) if isinstance(v, (str, int, float)) else tuple(v))
 
-    def validate(self) -> "DeformConfig":
-        """Raise ConfigError for a value of the wrong type or out of range; return self."""
+    def validate(self):
+        """Raise ConfigError for a value of the wrong type or out of range, or settings of the chosen
+        guidance and parameterisation that do not go together; return self."""
         for f in fields(self):
             _check(f, getattr(self, f.name))
         if any(not p.strip() for p in self.prompt):
@@ -196,13 +142,11 @@ class DeformConfig:
                 raise ConfigError("prompt_weights: all weights are 0; give at least one positive weight")
         if self.base_image is not None and not self.image_prompt:
             raise ConfigError("base_image: it describes the source for an image target; give --image-prompt too")
-        if self.fov_min > self.fov_max or self.t_min > self.t_max:
-            raise ConfigError(f"fov_min={self.fov_min:g} > fov_max={self.fov_max:g} or t_min={self.t_min:g} > "
-                              f"t_max={self.t_max:g}: give the smaller value first")
-        if self.guidance == "sds":
-            _check_sds(self)
-        if self.normals_centring == "rescale" and (self.region or self.anchors):
-            raise ConfigError("--normals-centring rescale moves every vertex; it cannot hold --region's outside or --anchors")
+        if self.fov_min > self.fov_max:
+            raise ConfigError(f"fov_min={self.fov_min:g} > fov_max={self.fov_max:g}: give the smaller value first")
+        for kind in (PARAMETERIZATIONS[self.param], GUIDANCES[self.guidance]):
+            if kind.check is not None:
+                kind.check(self)
         return self
 
     @property
@@ -216,12 +160,35 @@ class DeformConfig:
         return asdict(self)
 
 
+def _collect() -> type:
+    """``DeformConfig``: the run's settings, then each parameterisation's and each guidance's (in
+    their registries' order), then ``preset``; a name declared twice is an error."""
+    sections = [RunSettings] + [k.settings for k in (*PARAMETERIZATIONS.entries(), *GUIDANCES.entries())
+                                if k.settings is not None]
+    collected, owner = [], {}
+    for section in sections:
+        hints = typing.get_type_hints(section)
+        for f in fields(section):
+            if f.name in owner:
+                raise TypeError(f"setting {f.name!r} is declared by both {owner[f.name]} and {section.__name__}")
+            owner[f.name] = section.__name__
+            collected.append((f.name, hints[f.name], dataclasses.field(default=f.default, metadata=f.metadata)))
+    collected.sort(key=lambda item: item[0] == "preset")  # stable: preset last
+    cls = dataclasses.make_dataclass("DeformConfig", collected, bases=(_Methods,), frozen=True)
+    cls.__module__, cls.__doc__ = __name__, ("Everything a deformation run depends on (written to ``config.json`` "
+                                             "next to the result): ``RunSettings`` and the settings of each "
+                                             "registered guidance and parameterisation.")
+    return cls
+
+
+DeformConfig = _collect()
 _FIELDS = {f.name: f for f in fields(DeformConfig)}
+_HINTS = typing.get_type_hints(DeformConfig)
 
 
 # --- one field: its type, range and text form ---------------------------------------------------
 def _hint(f):
-    hint = typing.get_type_hints(DeformConfig)[f.name]
+    hint = _HINTS[f.name]
     if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
         hint = next(a for a in typing.get_args(hint) if a is not type(None))
     return hint
@@ -251,38 +218,6 @@ def _allowed(f) -> str:
             return "numbers" + (f" >= {m['low']:g}" if m["low"] is not None else "") + ", comma-separated"
         return "text, repeatable"
     return allowed_text(m, kind)
-
-
-def allowed_text(m: dict, kind: type, quote=repr) -> str:
-    """What a one-value setting declared with ``option(...)`` accepts, in words. m : the field's
-    metadata; kind : bool, int, float or str; quote : how a choice is written. Shared with the
-    bundled model's training settings (``training/settings.py``)."""
-    if m["choices"]:
-        return "one of " + ", ".join(quote(c) for c in m["choices"])
-    if kind is bool:
-        return "true or false"
-    noun = "an integer" if kind is int else "a finite number" if kind is float else "text"
-    lo, hi = m["low"], m["high"]
-    if lo is not None and hi is not None:
-        return f"{noun} in {'(' if m['low_open'] else '['}{lo:g}, {hi:g}]" if kind is float else f"{noun} in {lo}..{hi}"
-    if lo is not None:
-        return f"{noun} {'>' if m['low_open'] else '>='} {lo:g}"
-    return noun
-
-
-def value_ok(m: dict, kind: type, v) -> bool:
-    """Whether v is of ``kind`` (bool, int, float — finite —, str), one of the declared choices and
-    within the declared bounds (m : the field's metadata)."""
-    if not (isinstance(v, bool) if kind is bool else
-            isinstance(v, int) and not isinstance(v, bool) if kind is int else
-            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) if kind is float else
-            isinstance(v, str)):
-        return False
-    if m["choices"] and v not in m["choices"]:
-        return False
-    if m["low"] is not None and (v <= m["low"] if m["low_open"] else v < m["low"]):
-        return False
-    return m["high"] is None or v <= m["high"]
 
 
 def _check(f, v) -> None:
@@ -370,24 +305,6 @@ def _read_file(path: Path) -> dict:
     return data
 
 
-def _check_sds(cfg) -> None:
-    """Score distillation's settings that only make sense together (ConfigError, one line)."""
-    from .guidance.diffusion_models import DiffusionError, parse_spec
-    from .guidance.weight_schedule import ramp
-
-    if cfg.image_prompt:
-        raise ConfigError("--image-prompt: score distillation is guided by text; use --guidance clip for pictures")
-    try:
-        first = parse_spec(cfg.diffusion, 1)
-        if cfg.diffusion_stage2 is not None:
-            parse_spec(cfg.diffusion_stage2, 2)
-            if first.kind != "if1":
-                raise ConfigError(f"--diffusion-stage2 cascades DeepFloyd IF; --diffusion {cfg.diffusion} is not IF stage I")
-        ramp(cfg.stage2_weight)
-    except (DiffusionError, ValueError) as exc:
-        raise ConfigError(str(exc)) from None
-
-
 def resolve_config(preset: str = "cpu", config_file=None, **overrides) -> DeformConfig:
     """Preset, then config file, then explicit overrides (None values are ignored)."""
     if preset not in PRESETS:
@@ -402,9 +319,11 @@ def resolve_config(preset: str = "cpu", config_file=None, **overrides) -> Deform
         values.update(data)
     given = {k: v for k, v in overrides.items() if v is not None}
     values.update(given)
-    if values.get("guidance") == "sds":  # the CLIP terms are off unless weighted by the user
-        chosen = set(given) | (set(data) if config_file is not None else set())
-        values.update({k: 0.0 for k in ("w_clip", "w_delta", "beta") if k not in chosen})
+    own = values.get("guidance", _FIELDS["guidance"].default)
+    chosen = set(given) | (set(data) if config_file is not None else set())
+    for kind in GUIDANCES.entries():  # a guidance that joins another's run does so only where the user weights it
+        if kind.joins and kind.name != own:
+            values.update({t.weight: 0.0 for t in kind.terms if isinstance(t.weight, str) and t.weight not in chosen})
     unknown = sorted(set(values) - set(_FIELDS))
     if unknown:
         raise ConfigError(f"unknown setting(s) {', '.join(unknown)}; known: {', '.join(sorted(_FIELDS))}")

@@ -65,7 +65,7 @@ CLIP = [
     ("md", "## Where weights come from\n`--encoder ViT-B-32` looks in the Hugging Face cache (`HF_HOME`); "
            "`--encoder ViT-B-32:/path/open_clip_model.safetensors` takes a file; `MIDEFORM_ALLOW_DOWNLOAD=1` lets "
            "open_clip fetch it once. Without them you get one line saying what is missing:"),
-    ("code", '''from mideform.guidance.encoders import EncoderError, load_encoder
+    ("code", '''from mideform.guidance.clip.encoders import EncoderError, load_encoder
 try:
     load_encoder("ViT-B-32:openai")
     print("CLIP ViT-B/32 weights found")
@@ -90,7 +90,7 @@ for alpha in (0.05, 0.5, 5.0):
     out = OUT / "alpha" / f"alpha_{alpha}"
     print(f"alpha {alpha}:")
     deform((V, F), "a tall cone", "a sphere", out, preset=PRESET, encoder=enc, alpha=alpha, resume=True,
-           progress=not TINY, images=False)
+           progress=not TINY, figures=False)
     moved[alpha] = float(np.linalg.norm(load_mesh(out / "result.obj").V - V, axis=1).mean())
 print(moved)'''),
 ]

@@ -82,8 +82,8 @@ def main():
     V4, F4 = icosphere(4)
     write_obj(out / "sphere4.obj", V4, F4)
     deform(out / "sphere4.obj", "a tall sphere", "a sphere", out / "anchors_5k", **dict(settings, iters=2),
-           anchors="box:-2,-2,-2,2,-0.6,2", images=False)
-    r5 = apply_run(out / "anchors_5k", [0.0, 0.5, 1.0, 1.5, 2.0], out / "strength" / "tall5k.obj", images=False)
+           anchors="box:-2,-2,-2,2,-0.6,2", figures=False)
+    r5 = apply_run(out / "anchors_5k", [0.0, 0.5, 1.0, 1.5, 2.0], out / "strength" / "tall5k.obj", figures=False)
     numbers["strength_5120_faces"] = {"solve_ms": [round(1000 * t, 2) for t in r5["solve_s"]]}
 
     Vc, Fc = cube(3)

@@ -107,7 +107,7 @@ def object_edits() -> str:
 
 def scaling() -> str:
     r = _json("scaling_cpu.json")
-    stages = ["render_fwd", "render_bwd", "encoder_fwd", "encoder_bwd", "poisson"]
+    stages = ["render_fwd", "render_bwd", "guidance_fwd", "guidance_bwd", "solve"]
     lines = [_row(["faces", "s / iteration", "× the first", "peak memory (max RSS)", *stages]),
              "|---:|---:|---:|---:|" + "---:|" * len(stages)]
     base = r["rows"][0]["total"]
@@ -319,10 +319,10 @@ def param_speed() -> str:
 def sds_speed() -> str:
     r = _json("sds_speed_cpu.json")
     m = r["mean"]
-    parts = [("render (Mitsuba, forward)", m.get("render_fwd", 0.0)), ("resize and VAE encoder, forward", m.get("encoder_fwd", 0.0)),
+    parts = [("render (Mitsuba, forward)", m.get("render_fwd", 0.0)), ("resize and VAE encoder, forward", m.get("guidance_fwd", 0.0)),
              ("UNet (batch 2 per view: classifier-free guidance)", m.get("unet_s", 0.0)),
-             ("backward: VAE (its forward again, per view)", m.get("encoder_bwd", 0.0)),
-             ("backward: Mitsuba's adjoint", m.get("render_bwd", 0.0)), ("the solve, forward and backward", m.get("poisson", 0.0)),
+             ("backward: VAE (its forward again, per view)", m.get("guidance_bwd", 0.0)),
+             ("backward: Mitsuba's adjoint", m.get("render_bwd", 0.0)), ("the solve, forward and backward", m.get("solve", 0.0)),
              ("Adam and the rest", m.get("optimizer", 0.0) + m.get("other", 0.0))]
     lines = [_row(["stage", "s / iteration", "share"]), "|---|---:|---:|"]
     lines += [_row([name, f"{v:.2f}", f"{100 * v / m['wall_s']:.0f} %"]) for name, v in parts]
@@ -349,14 +349,7 @@ def normals_spot() -> str:
                                f"`--preset {r['preset']}`, one process. " + _made_by(r) + "\n")
 
 
-def mesh_walk() -> str:
-    r = _json("mesh_walk.json")
-    walk = " → ".join(f"{s['place']} (`{'`, `'.join(s['modules'])}`)" for s in r["walk"])
-    return (f"{r['stays']} stays in {r['rooms']} rooms, {r['climbs']} climb{'s' if r['climbs'] != 1 else ''} back: "
-            f"{walk}.\n\n" + _made_by(r, version=False) + "\n")
-
-
-GENERATORS = {f.__name__: f for f in (mesh_walk, gis_local_step, param_speed, sds_speed, normals_spot, options, presets, retrieval, quality, object_edits, scaling, bridge, paper_cost,
+GENERATORS = {f.__name__: f for f in (gis_local_step, param_speed, sds_speed, normals_spot, options, presets, retrieval, quality, object_edits, scaling, bridge, paper_cost,
                                       delta_softening, reference_images, determinism, control, poisson,
                                       self_intersecting, near_radius, local_steps)}
 

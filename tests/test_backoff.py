@@ -14,8 +14,9 @@ from mideform.geometry.intersections import group_pairs, intersecting_pairs, new
 from mideform.geometry.source_crossings import NEAR_RADIUS, find_intersections, source_crossings
 from mideform.geometry.jacobians import jacobians
 from mideform.geometry.shapes import cube, icosphere
+from mideform.geometry.strength_domain import PER_FACE, PER_VERTEX
 from mideform.io import load_mesh
-from mideform.optimize.parameterization import make_parameterization
+from mideform.parameterization.parameterization import build_parameterization
 from mideform.run import apply_run
 
 CUBE_V, CUBE_F = cube(2, size=1.0)  # each face a 4×4 grid: 98 vertices, 192 faces
@@ -56,7 +57,7 @@ def test_a_crossing_that_slides_is_not_moved_back():
     V0, F = scene()
     V1, _ = scene(slide=0.05)
     assert len(new_pairs(V0, V1, F)) > 0  # as sets of face pairs it looks new: the curve slid
-    found = back_off(line(V0, V1), F, V0, "vertices")
+    found = back_off(line(V0, V1), F, V0, PER_VERTEX)
     assert found.mode == "clean" and found.s == 1.0 and found.kept == 1.0 and found.full == 1.0
     np.testing.assert_array_equal(found.V, V1)
     assert found.summary()["new_intersections"]["moved_source_intersections"] == 1
@@ -67,7 +68,7 @@ def test_a_crossing_that_grows_a_little_is_the_sources():
     V1, _ = scene(deeper=0.1)  # A 0.4 into B: its crossing curve moves 0.1 along A's sides
     assert 0.1 < NEAR_RADIUS * np.linalg.norm(np.ptp(V0, axis=0))  # within the radius
     assert len(intersecting_pairs(V1, F)) > len(intersecting_pairs(V0, F))
-    found = back_off(line(V0, V1), F, V0, "vertices")
+    found = back_off(line(V0, V1), F, V0, PER_VERTEX)
     assert found.mode == "clean" and found.before.new_count == 0 and found.before.count == 1
     assert found.summary()["new_intersections"]["moved_source_intersections"] == 1
 
@@ -88,7 +89,7 @@ def test_a_crossing_that_grows_beyond_the_radius_is_new_where_it_grows():
     V1, _ = bars(push=3.2, lift=0.2)
     radius = NEAR_RADIUS * np.linalg.norm(np.ptp(V0, axis=0))
     assert radius < 2.0  # B's far end is 3 from its crossing faces
-    found = back_off(line(V0, V1), F, V0, "vertices")
+    found = back_off(line(V0, V1), F, V0, PER_VERTEX)
     assert found.before.new_count >= 1
     assert set(np.unique(found.before.new_pairs()) // len(CUBE_F)) == {0, 1}  # new where A grows through B
     assert found.mode == "local"
@@ -99,7 +100,7 @@ def test_a_crossing_that_grows_beyond_the_radius_is_new_where_it_grows():
     np.testing.assert_array_equal(found.V[2 * N:], V1[2 * N:])
     # pushed less (0.8: the crossing slides onto A's next faces, within the radius), the source's own
     V2, _ = bars(push=0.8)
-    assert len(new_pairs(V0, V2, F)) > 0 and back_off(line(V0, V2), F, V0, "vertices").mode == "clean"
+    assert len(new_pairs(V0, V2, F)) > 0 and back_off(line(V0, V2), F, V0, PER_VERTEX).mode == "clean"
 
 
 def test_a_source_crossing_that_slides_on_a_finer_mesh_is_still_the_sources():
@@ -118,7 +119,7 @@ def test_a_source_crossing_that_slides_on_a_finer_mesh_is_still_the_sources():
 def test_a_new_crossing_far_away_is_moved_back_there_and_only_there():
     V0, F = scene()
     V1, _ = scene(slide=0.05, push=0.8)  # A slides in B; C goes 0.3 into D
-    found = back_off(line(V0, V1), F, V0, "vertices")
+    found = back_off(line(V0, V1), F, V0, PER_VERTEX)
     assert found.mode == "local" and found.before.new_count == 1
     # clean as written, and a little further along the contact it would not be
     assert find_intersections(found.V, F, source_crossings(V0, F)).new_count == 0
@@ -141,9 +142,9 @@ def test_strength_field_is_one_away_from_the_sites_and_sigma_at_them():
     assert set(seeds[0]) <= set(idx) and np.all(w[np.isin(idx, seeds[0])] == 1.0) and np.all((0 < w) & (w <= 1))
     assert not np.isin(idx, np.arange(2 * N)).any()  # other parts are not reached along the edges
     sites = [(idx, w)]
-    s = strength_field(sites, [0.25], F, "vertices", s_max=2.0)
+    s = strength_field(sites, [0.25], F, PER_VERTEX, s_max=2.0)
     assert np.all(s[seeds[0]] == 0.5) and np.all(s[: 2 * N] == 2.0) and np.all((0.5 <= s) & (s <= 2.0))
-    s_f = strength_field(sites, [0.25], F, "faces", s_max=2.0)
+    s_f = strength_field(sites, [0.25], F, PER_FACE, s_max=2.0)
     assert s_f.shape == (len(F),) and np.all(s_f[faces_of(0)] == 2.0)
     np.testing.assert_allclose(s_f, s[F].mean(axis=1))  # a face: the mean of its corners' strengths
     with pytest.raises(ValueError, match="radius"):
@@ -173,7 +174,7 @@ def test_a_seam_of_an_unwelded_file_is_not_an_intersection_and_hides_no_new_one(
     assert intersecting_pairs(V0, F).shape == (0, 2)  # the seam's faces share the edge's positions
     V1 = V0.copy()
     V1[8:, 2] -= 0.6  # the triangle's lowest corner 0.3 below the plate
-    found = back_off(line(V0, V1), F, V0, "vertices")
+    found = back_off(line(V0, V1), F, V0, PER_VERTEX)
     assert found.before.new_count == 1 and found.mode in ("local", "global")
     assert len(intersecting_pairs(found.V, F)) == 0 and found.s < 0.5
 
@@ -191,11 +192,11 @@ def bumped(V, F):
 
 def test_jacobians_are_lowered_per_face_and_solved_again():
     V0, F = scene()
-    field = make_parameterization("jacobians", V0, F)
+    field = build_parameterization("jacobians", V0, F)
     J = torch.from_numpy(jacobians(field.solver.G, bumped(V0, F)))
     raw = field.vertices_at(J, 1.0)
     assert find_intersections(raw, F, source_crossings(V0, F)).new_count == 1  # the bulge enters D
-    found = back_off(lambda s: field.vertices_at(J, s), F, V0, "faces")
+    found = back_off(lambda s: field.vertices_at(J, s), F, V0, PER_FACE)
     assert found.mode == "local"
     assert find_intersections(found.V, F, source_crossings(V0, F)).new_count == 0
     s_f = found.strength
@@ -207,7 +208,7 @@ def run_made(tmp_path, V0, F, V1):
     """A vertex-offset run of (V0, F) in tmp_path/run whose result is V1 (the input's frame)."""
     path, ckpt = vertex_run(tmp_path, V0, F)
     V_unit, transform = normalize(load_mesh(path).V)  # the offsets are in the unit frame
-    ckpt["state"]["param"] = torch.from_numpy(transform.apply(V1) - V_unit).float()
+    ckpt["state"]["parameter"] = torch.from_numpy(transform.apply(V1) - V_unit).float()
     torch.save(ckpt, tmp_path / "run" / "checkpoint.pt")
 
 
@@ -239,7 +240,7 @@ def test_random_offsets_at_strength_6_write_at_most_twice_the_sources_pairs(tmp_
     path, ckpt = vertex_run(tmp_path, V0, F)
     V_unit, _ = normalize(load_mesh(path).V)
     offsets = np.random.default_rng(0).normal(scale=0.01, size=V_unit.shape)
-    ckpt["state"]["param"] = torch.from_numpy(offsets).float()
+    ckpt["state"]["parameter"] = torch.from_numpy(offsets).float()
     torch.save(ckpt, tmp_path / "run" / "checkpoint.pt")
     raw, written = tmp_path / "raw.obj", tmp_path / "s6.obj"
     assert main(["apply", str(tmp_path / "run"), "--strength", "6", "--out", str(raw), "--no-images",
@@ -265,7 +266,7 @@ def test_the_record_counts_flipped_faces_and_a_moved_source_crossing_is_said(tmp
     assert main(["apply", str(tmp_path / "run"), "--strength", "1", "--out", str(tmp_path / "s.obj"),
                  "--no-images"]) == 0
     said = capsys.readouterr().out
-    record = apply_run(tmp_path / "run", [1.0], tmp_path / "again.obj", images=False)["intersections"][0]
+    record = apply_run(tmp_path / "run", [1.0], tmp_path / "again.obj", figures=False)["intersections"][0]
     assert record["mode"] == "clean" and record["flipped_faces"] == turned
     assert record["result_pairs"] == len(intersecting_pairs(load_mesh(tmp_path / "s.obj").V_file, F))
     assert record["result_pairs"] != record["source_pairs"] > 0  # the crossing slid: other pairs

@@ -8,7 +8,8 @@ import torch
 
 from mideform.geometry.poisson import PoissonSolver
 from mideform.geometry.shapes import icosphere
-from mideform.guidance.losses import clip_loss, delta_clip_loss, identity_loss, view_consistency_loss
+from mideform.guidance.clip.losses import clip_loss, delta_clip_loss, view_consistency_loss
+from mideform.optimize.losses import identity_loss
 from mideform.render.backgrounds import random_background
 from mideform.render.cameras import Camera
 from mideform.render.differentiable import render_views

@@ -120,3 +120,24 @@ def test_a_command_can_show_its_own_default():
     add_config_flags(p, skip=("prompt",), defaults={"encoder": "random:ViT-B-32"})
     assert p.parse_args([]).encoder == "random:ViT-B-32"
     assert "default here: random:ViT-B-32" in " ".join(p.format_help().split())
+
+
+def test_the_view_elevation_default_is_the_cameras_reference():
+    """config imports no renderer, so it states the reference's Beta(1, 5) itself: the same number."""
+    from mideform.config import DeformConfig
+    from mideform.render.cameras import REFERENCE_ELEV_BETA
+
+    assert DeformConfig().elev_beta == REFERENCE_ELEV_BETA
+
+
+def test_config_imports_no_stage_but_the_registries():
+    """config reads its choices and the plug-ins' settings from the two registries, and imports no
+    other stage (no renderer, no geometry, no mesh reader)."""
+    import ast
+    from pathlib import Path
+
+    import mideform.config
+
+    tree = ast.parse(Path(mideform.config.__file__).read_text())
+    found = {("." * n.level) + (n.module or "") for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level}
+    assert found <= {".", ".guidance.guidance", ".options", ".parameterization.parameterization", ".presets"}, found

@@ -12,7 +12,7 @@ from mideform.io import load_mesh, write_obj
 from mideform.geometry.shapes import icosphere
 from mideform.run import apply_run, deform
 
-TINY = dict(preset="tiny", progress=False, images=False)
+TINY = dict(preset="tiny", progress=False, figures=False)
 
 
 @pytest.fixture
@@ -198,15 +198,16 @@ def test_an_image_prompt_runs_image_to_image(tmp_path, ball):
 
 def test_an_image_prompts_directional_loss_starts_from_the_source_render():
     from mideform.config import resolve_config
-    from mideform.guidance.encoders import load_encoder
-    from mideform.guidance.losses import DELTA_EPS
-    from mideform.guidance.targets import ImageTargets
+    from mideform.guidance.clip.encoders import load_encoder
+    from mideform.guidance.clip.losses import DELTA_EPS
+    from mideform.guidance.clip.targets import ImageTargets
+    from mideform.guidance.clip.kind import ClipParts
     from mideform.run.assemble import assemble
 
     V, F = icosphere(1)
     enc = load_encoder("tiny")
     target = torch.rand(3, 40, 40, generator=torch.Generator().manual_seed(0))
-    d = assemble(V, F, resolve_config("tiny", image_prompt="x.png"), enc, images=ImageTargets((target,)))
+    d = assemble(V, F, resolve_config("tiny", image_prompt="x.png"), {"clip": ClipParts(enc, ImageTargets((target,)))})
     emb, src = torch.randn(2, 4, enc.embed_dim, generator=torch.Generator().manual_seed(1))
     direction = torch.nn.functional.normalize(d.guidance.target_embs[0] - src, dim=-1)  # per view: source render -> picture
     change = emb - src
@@ -254,7 +255,7 @@ def test_apply_solves_from_the_scaled_jacobians(tmp_path, ball):
     from mideform.geometry.poisson import PoissonSolver
 
     deform(ball, "a cube", "a sphere", tmp_path / "r", **TINY)
-    J = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)["state"]["param"].double().numpy()
+    J = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)["state"]["parameter"].double().numpy()
     m = load_mesh(ball)
     V_unit, transform = normalize(m.V)
     solver = PoissonSolver(V_unit, m.F)
@@ -305,7 +306,7 @@ def test_a_sweep_manifest_takes_the_control_options(tmp_path, ball):
 def test_apply_of_a_run_made_from_arrays_uses_the_runs_own_source_copy(tmp_path):
     V, F = icosphere(2)
     deform((V, F), "a cube", "a sphere", tmp_path / "r", **TINY)
-    apply_run(tmp_path / "r", [0.0, 1.0], tmp_path / "a.obj", images=False)
+    apply_run(tmp_path / "r", [0.0, 1.0], tmp_path / "a.obj", figures=False)
     np.testing.assert_allclose(load_mesh(tmp_path / "a_s0.obj").V, V, atol=1e-6)
     np.testing.assert_allclose(load_mesh(tmp_path / "a_s1.obj").V, load_mesh(tmp_path / "r" / "result.obj").V, atol=1e-6)
 

@@ -33,7 +33,7 @@ def test_a_run_resumes_with_deterministic_or_allow_intersections_changed_but_not
     called = []  # not for real here: one Dr.Jit thread would stay for the rest of the test process
     monkeypatch.setattr(mideform.run.loop, "make_deterministic", lambda: called.append(True))
 
-    run = dict(preset="tiny", iters=2, images=False, progress=False)
+    run = dict(preset="tiny", iters=2, figures=False, progress=False)
     deform(sphere(1), "a cube", None, tmp_path / "r", **run)
     again = deform(sphere(1), "a cube", None, tmp_path / "r", resume=True, deterministic=True, allow_intersections=True,
                    **run)

@@ -17,9 +17,10 @@ from mideform.cli import main
 from mideform.config import resolve_config
 from mideform.geometry.shapes import icosphere
 from mideform.io.writers import write_obj
-from mideform.guidance.encoders import load_encoder
-from mideform.optimize.deformation import cpu_has_bf16, encoder_precision
-from mideform.run.assemble import assemble
+from mideform.guidance.clip.encoders import load_encoder
+from mideform.guidance import precision
+from mideform.guidance.precision import cpu_has_bf16, guidance_precision
+from mideform.run.assemble import assemble, prepare_guidance
 from mideform.render import backend
 from mideform.render.backend import DeviceError, resolve_device
 
@@ -67,15 +68,14 @@ def test_one_process_renders_with_one_variant():
     assert backend.current_device() == "cpu"
 
 
-def test_encoder_precision(monkeypatch):
-    assert encoder_precision("auto", "cuda") == "fp16"  # as the reference's CLIP on a GPU
-    assert encoder_precision("fp32", "cuda") == "fp32" and encoder_precision("bf16", "cpu") == "bf16"
-    import mideform.optimize.deformation as deformation
+def test_guidance_precision(monkeypatch):
+    assert guidance_precision("auto", "cuda") == "fp16"  # as the reference's CLIP on a GPU
+    assert guidance_precision("fp32", "cuda") == "fp32" and guidance_precision("bf16", "cpu") == "bf16"
 
-    monkeypatch.setattr(deformation, "cpu_has_bf16", lambda: False)
-    assert encoder_precision("auto", "cpu") == "fp32"  # emulated bfloat16 would be slower
-    monkeypatch.setattr(deformation, "cpu_has_bf16", lambda: True)
-    assert encoder_precision("auto", "cpu") == "bf16"
+    monkeypatch.setattr(precision, "cpu_has_bf16", lambda: False)
+    assert guidance_precision("auto", "cpu") == "fp32"  # emulated bfloat16 would be slower
+    monkeypatch.setattr(precision, "cpu_has_bf16", lambda: True)
+    assert guidance_precision("auto", "cpu") == "bf16"
 
 
 def test_cpu_has_bf16_reads_the_kernels_flags(tmp_path):
@@ -126,7 +126,7 @@ def _deformation(device, **settings):
     V, F = icosphere(2)
     cfg = resolve_config("tiny", prompt="a cube", base_prompt="a sphere", views=4, vc_views=0, vc_every=1,
                          device=device, **settings)
-    return assemble(V, F, cfg, load_encoder("tiny"))
+    return assemble(V, F, cfg, prepare_guidance(cfg, encoder=load_encoder("tiny")))
 
 
 class _Watch(TorchFunctionMode):
@@ -159,7 +159,7 @@ def test_every_tensor_of_a_step_is_on_the_configured_device(device):
         result = d.step(1)
     assert not result.rolled_back
     assert watch.devices == {device}, watch.devices
-    assert d.param.parameter.device.type == device and next(d.guidance.encoder.parameters()).device.type == device
+    assert d.parameterization.parameter.device.type == device and next(d.guidance.encoder.parameters()).device.type == device
 
 
 @pytest.mark.parametrize("device", DEVICES)

@@ -21,7 +21,7 @@ def direction_probe():
 @pytest.mark.slow  # the script in a subprocess (10-15 s)
 def test_the_table_is_the_mean_of_its_camera_seeds_with_signed_twists(direction_probe):
     from mideform.geometry.shapes import icosphere
-    from mideform.guidance.encoders import load_encoder
+    from mideform.guidance.clip.encoders import load_encoder
 
     P, F0 = icosphere(3)  # the script's own sphere
     enc = load_encoder("bundled")
@@ -48,7 +48,7 @@ def test_a_grown_shape_and_its_plain_shape_look_alike_as_a_run_frames_them(direc
     grown one does: no directional term sees a change (before runs did that, "a twisted chair"
     scored a grown chair1 0.116)."""
     from mideform.geometry.shapes import icosphere
-    from mideform.guidance.encoders import load_encoder
+    from mideform.guidance.clip.encoders import load_encoder
 
     P, F0 = icosphere(3)
     stretched, plain, grown = direction_probe.probe(load_encoder("bundled"), 2, 32, P, F0, "sphere", 1, (1.25,), (0,),
@@ -99,8 +99,8 @@ def test_each_row_costs_what_the_runs_identity_regulariser_charges_for_it(direct
 
     from mideform.geometry.jacobians import unstack
     from mideform.geometry.shapes import icosphere
-    from mideform.guidance.encoders import load_encoder
-    from mideform.guidance.losses import identity_loss
+    from mideform.guidance.clip.encoders import load_encoder
+    from mideform.optimize.losses import identity_loss
     from training.families import twist_about_y
 
     P, F0 = icosphere(2)
@@ -118,7 +118,7 @@ def test_each_row_costs_what_the_runs_identity_regulariser_charges_for_it(direct
 def test_every_weights_file_gets_its_own_table():
     """``--weights A B`` prints a table for each (the second used to be scored with the first's rows
     as its run meshes)."""
-    from mideform.guidance.encoders.specs import BUNDLED_WEIGHTS
+    from mideform.guidance.clip.encoders.specs import BUNDLED_WEIGHTS
 
     out = subprocess.run([sys.executable, str(SCRIPT), "--views", "2", "--res", "32", "--twists", "0", "30",
                           "--stretches", "--grows", "--weights", str(BUNDLED_WEIGHTS), str(BUNDLED_WEIGHTS)],
@@ -133,7 +133,7 @@ def test_random_smooth_deformations_cost_what_is_asked_and_their_rows_are_the_me
     """``smooth_noise`` scales a random smooth displacement to the asked identity cost; ``--noise``'s
     two rows are the mean and the highest of its draws, each scored as a run's mesh would be."""
     from mideform.geometry.shapes import icosphere
-    from mideform.guidance.encoders import load_encoder
+    from mideform.guidance.clip.encoders import load_encoder
 
     P, F0 = icosphere(2)
     cost = direction_probe.identity_cost(P, F0, 4.5)

@@ -1,4 +1,4 @@
-"""mideform.guidance.encoders: shapes, the strided patch-token replay against open_clip's own forward,
+"""mideform.guidance.clip.encoders: shapes, the strided patch-token replay against open_clip's own forward,
 gradients, prompt checks, spec parsing and weights lookup. Tiny random models only; no network."""
 import math
 import os
@@ -13,7 +13,7 @@ import torch
 import torch.nn.functional as F
 from safetensors.torch import save_file
 
-from mideform.guidance.encoders import (
+from mideform.guidance.clip.encoders import (
     ClipEncoder,
     Encoder,
     EncoderError,
@@ -393,7 +393,7 @@ def test_random_vit_b32_dense_tokens():
 
 
 def test_one_pass_embedding_and_tokens_match_separate_calls():
-    from mideform.guidance.encoders import tiny_encoder
+    from mideform.guidance.clip.encoders import tiny_encoder
 
     enc = tiny_encoder(layers=3, patch_size=16, image_size=64)
     images = torch.rand(2, 3, 64, 64)
@@ -409,7 +409,7 @@ def test_the_bundled_model_names_the_words_it_never_saw(capsys, tmp_path):
     """With the bundled model (what auto falls back to without CLIP weights), one line names the
     prompt's words absent from its training captions, and the run goes on."""
     from mideform.geometry.shapes import icosphere
-    from mideform.guidance.encoders.specs import bundled_vocabulary, unknown_words
+    from mideform.guidance.clip.encoders.specs import bundled_vocabulary, unknown_words
     from mideform.run import deform
 
     known, data = bundled_vocabulary()
@@ -418,12 +418,12 @@ def test_the_bundled_model_names_the_words_it_never_saw(capsys, tmp_path):
     line = unknown_words(["a tall giraffe", "a zebra"])
     assert line.startswith("the bundled encoder never saw 'giraffe', 'zebra' in training") and "box, sphere" in line
     summary = deform(icosphere(1), "a tall giraffe", "a zebra", tmp_path / "o", preset="tiny", encoder="bundled",
-                     iters=1, progress=False, images=False)
+                     iters=1, progress=False, figures=False)
     err = capsys.readouterr().err.splitlines()
     assert [l for l in err if "never saw" in l] == [f"mideform: {line}"]
     assert summary["iterations_done"] == 1 and summary["encoder"]["name"] == "bundled"
     deform(icosphere(1), "a tall sphere", "a sphere", tmp_path / "p", preset="tiny", encoder="bundled", iters=1,
-           progress=False, images=False)
+           progress=False, figures=False)
     assert "never saw" not in capsys.readouterr().err
 
 
@@ -432,7 +432,7 @@ def test_the_bundled_encoder_loads_other_weights_of_its_architecture_with_their_
     run's output), and refuses in one line weights without that .json."""
     import shutil
 
-    from mideform.guidance.encoders.specs import BUNDLED_WEIGHTS, bundled_encoder
+    from mideform.guidance.clip.encoders.specs import BUNDLED_WEIGHTS, bundled_encoder
 
     shipped = bundled_encoder("cpu")
     sd = {k: v.clone() for k, v in shipped.model.state_dict().items()}
@@ -454,7 +454,7 @@ def test_the_bundled_spec_with_a_path_loads_those_weights_and_reads_their_vocabu
     import json
     import shutil
 
-    from mideform.guidance.encoders.specs import BUNDLED_WEIGHTS, bundled_encoder, unknown_words
+    from mideform.guidance.clip.encoders.specs import BUNDLED_WEIGHTS, bundled_encoder, unknown_words
 
     shutil.copy(BUNDLED_WEIGHTS, tmp_path / "run.safetensors")
     meta = json.loads(open(BUNDLED_WEIGHTS.replace(".safetensors", ".json")).read())

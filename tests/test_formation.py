@@ -155,8 +155,8 @@ def test_the_cosine_light_follows_the_location_offset():
 
 
 def test_recentred_runs_show_the_cameras_the_vertex_mean_at_the_origin(monkeypatch):
-    from mideform.guidance.encoders import load_encoder
-    from mideform.run.assemble import assemble
+    from mideform.guidance.clip.encoders import load_encoder
+    from mideform.run.assemble import assemble, prepare_guidance
 
     V, F = icosphere(2)
     V[:, 1] = np.where(V[:, 1] > 0, V[:, 1] * 3, V[:, 1])  # a long top: the vertex mean off the box centre
@@ -167,7 +167,7 @@ def test_recentred_runs_show_the_cameras_the_vertex_mean_at_the_origin(monkeypat
     for recentre in (True, False):
         seen.clear()
         cfg = resolve_config("tiny", prompt="a cube", base_prompt="a sphere", recentre=recentre, vc=False)
-        assemble(V, F, cfg, load_encoder("tiny")).step(0)
+        assemble(V, F, cfg, prepare_guidance(cfg, encoder=load_encoder("tiny"))).step(0)
         assert len(seen) == 2  # the mesh and its source, for the directional loss
         for Vx in seen:
             expected = V - V.mean(0) if recentre else V

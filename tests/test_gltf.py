@@ -538,7 +538,7 @@ def test_a_tiny_run_on_a_textured_glb_does_not_tear(tmp_path):
 
     path, _ = two_nodes(tmp_path)
     m = load_mesh(path)
-    summary = mideform.deform(path, "a tall box", out=tmp_path / "run", preset="tiny", iters=2, images=False,
+    summary = mideform.deform(path, "a tall box", out=tmp_path / "run", preset="tiny", iters=2, figures=False,
                               progress=False)
     result = Path(summary["outputs"]["result"])
     assert result.name == "result.glb" and summary["outputs"]["best_total"].endswith("best_total.obj")
@@ -554,7 +554,7 @@ def test_a_tiny_run_on_a_textured_glb_does_not_tear(tmp_path):
     after, a_blob, _ = read_back(result)
     assert view_bytes(after, a_blob, after.images[0].bufferView) == png_bytes()
     assert glb_json(result)["materials"] == glb_json(path)["materials"]
-    replay = mideform.apply(tmp_path / "run", [0.0, 1.0], tmp_path / "apply" / "box.glb", images=False)
+    replay = mideform.apply(tmp_path / "run", [0.0, 1.0], tmp_path / "apply" / "box.glb", figures=False)
     assert [Path(p).name for p in replay["outputs"]] == ["box_s0.glb", "box_s1.glb"]
     np.testing.assert_allclose(load_mesh(replay["outputs"][0]).V, m.V, atol=1e-6)  # strength 0: the source
     np.testing.assert_allclose(load_mesh(replay["outputs"][1]).V, again.V, atol=1e-5)  # strength 1: the result

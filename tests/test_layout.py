@@ -5,7 +5,8 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).parents[1] / "mideform"
 # stages in the order data flows; a module may import from its own stage and earlier ones
-ORDER = ["io", "geometry", "render", "guidance", "presets", "config", "flags", "optimize", "run", "evaluate", "cli"]
+ORDER = ["options", "io", "geometry", "parameterization", "render", "guidance", "presets", "config", "flags", "optimize",
+         "run", "evaluate", "cli"]
 
 
 def stage_of(module: str) -> str | None:
@@ -74,5 +75,65 @@ def test_no_test_benchmark_script_or_training_module_imports_a_private_name():
     found = [f"{path.relative_to(root)}: {name}" for folder in ("tests", "benchmarks", "scripts", "training", "notebooks")
              for path in (root / folder).rglob("*.py") for name in private_imports(path.read_text())]
     assert not found, "\n".join(found)
-    assert private_imports("from mideform.guidance.encoders.clip import _check_arch, load\n"
-                           "from mideform import __version__\n") == ["mideform.guidance.encoders.clip._check_arch"]
+    assert private_imports("from mideform.guidance.clip.encoders.clip import _check_arch, load\n"
+                           "from mideform import __version__\n") == ["mideform.guidance.clip.encoders.clip._check_arch"]
+
+
+def module_imports(source: str, module: str) -> set[str]:
+    """The mideform modules ``source`` imports when it is imported (module level, TYPE_CHECKING blocks
+    left out; imports inside functions run later and cannot make a circle at import time)."""
+    tree = ast.parse(source)
+    top = []
+    for node in tree.body:
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            continue
+        top.append(node)
+    text = "\n".join(ast.unparse(n) for n in top if isinstance(n, (ast.Import, ast.ImportFrom, ast.If, ast.Try)))
+    return imports(text, module)
+
+
+def import_graph() -> dict[str, set[str]]:
+    modules = {module_name(p): p for p in PACKAGE.rglob("*.py")}
+    names = set(modules) | {m.removesuffix(".__init__") for m in modules}
+    graph = {}
+    for module, path in modules.items():
+        own = module.removesuffix(".__init__")
+        graph[own] = {n for n in module_imports(path.read_text(), module) if n in names and n != own}
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected groups of more than one module (Tarjan)."""
+    index, low, stack, on, out, counter = {}, {}, [], set(), [], [0]
+
+    def visit(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            group = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                group.append(w)
+                if w == v:
+                    break
+            if len(group) > 1:
+                out.append(sorted(group))
+
+    for v in list(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_package_has_no_import_circle():
+    assert cycles(import_graph()) == []
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]  # the check itself

@@ -3,14 +3,14 @@ import numpy as np
 import pytest
 import torch
 
-from mideform.guidance.losses import (
+from mideform.guidance.clip.losses import (
     clip_loss,
     DELTA_EPS,
     delta_clip_loss,
-    identity_loss,
     nearest_tokens,
     view_consistency_loss,
 )
+from mideform.optimize.losses import identity_loss
 
 
 def test_clip_loss_is_minus_cosine():
@@ -124,12 +124,12 @@ def test_view_consistency_compares_a_fixed_random_subset_of_at_most_vc_max_verti
     run's seed, in every view of every iteration; a mesh with fewer uses all of them."""
     from mideform.config import resolve_config
     from mideform.geometry.shapes import icosphere
-    from mideform.guidance.encoders import load_encoder
+    from mideform.guidance.clip.encoders import load_encoder
     from mideform.render.renderer import Renderer
-    from mideform.run.assemble import assemble
+    from mideform.run.assemble import assemble, prepare_guidance
 
     V, F = icosphere(2)  # 162 vertices
-    import mideform.guidance.clip_guidance as clip_guidance
+    import mideform.guidance.clip.guidance as clip_guidance
 
     asked = []  # the vertices each view-consistency view compares: the renderer reports each vertex's index as its uv
     real = Renderer.visibility
@@ -143,15 +143,17 @@ def test_view_consistency_compares_a_fixed_random_subset_of_at_most_vc_max_verti
     monkeypatch.setattr(clip_guidance, "nearest_tokens",
                         lambda uv, *a, **k: (asked.append(uv[:, 0].long().clone()), real_tokens(uv, *a, **k))[1])
     cfg = resolve_config("tiny", prompt=("a cube",), vc_max_vertices=50, views=3, vc_views=0)
-    d = assemble(V, F, cfg, load_encoder("tiny"))
+    d = assemble(V, F, cfg, prepare_guidance(cfg, encoder=load_encoder("tiny")))
     keep = d.guidance.vc_vertices
     assert len(keep) == 50 and torch.equal(keep, keep.unique()) and int(keep.max()) < len(V)
     for t in range(2):
         d.step(t)
     assert len(asked) >= 4 and all(torch.equal(a, keep) for a in asked)
-    again = assemble(V, F, cfg, load_encoder("tiny")).guidance.vc_vertices
-    other = assemble(V, F, resolve_config("tiny", prompt=("a cube",), vc_max_vertices=50, seed=1), load_encoder("tiny"))
+    again = assemble(V, F, cfg, prepare_guidance(cfg, encoder=load_encoder("tiny"))).guidance.vc_vertices
+    seeded = resolve_config("tiny", prompt=("a cube",), vc_max_vertices=50, seed=1)
+    other = assemble(V, F, seeded, prepare_guidance(seeded, encoder=load_encoder("tiny")))
     assert torch.equal(again, keep) and not torch.equal(other.guidance.vc_vertices, keep)
     for cap in (0, 500):  # 0: every vertex; more than the mesh has: every vertex
-        full = assemble(V, F, resolve_config("tiny", prompt=("a cube",), vc_max_vertices=cap), load_encoder("tiny"))
+        capped = resolve_config("tiny", prompt=("a cube",), vc_max_vertices=cap)
+        full = assemble(V, F, capped, prepare_guidance(capped, encoder=load_encoder("tiny")))
         assert torch.equal(full.guidance.vc_vertices, torch.arange(len(V)))

@@ -161,3 +161,11 @@ def test_a_flat_hexagon_fans_rotation_has_its_closed_form():
     phi = np.arctan2(b * np.sin(theta), c + b * np.cos(theta))
     np.testing.assert_allclose(R, _rotation([1, 0, 0], phi), atol=1e-12)
     assert 0 < phi < theta  # part of the way: the edges hold back
+
+
+def test_the_normals_settings_offer_every_local_step():
+    """--normals-local-step's choices (declared without importing this module) are its LOCAL_STEPS."""
+    from mideform.config import DeformConfig
+    from mideform.geometry.normals import LOCAL_STEPS
+
+    assert set(DeformConfig.__dataclass_fields__["normals_local_step"].metadata["choices"]) == set(LOCAL_STEPS)

@@ -14,11 +14,11 @@ from mideform.geometry.source_crossings import find_intersections, source_crossi
 from mideform.geometry.normals import NormalsSolver, source_normals
 from mideform.geometry.shapes import cube, icosphere
 from mideform.io import load_mesh, write_obj
-from mideform.optimize.constraints import Constraints
-from mideform.optimize.parameterization import make_parameterization
+from mideform.parameterization.constraints import Constraints
+from mideform.parameterization.parameterization import build_parameterization
 from mideform.run import apply_run, deform
 
-TINY = dict(preset="tiny", progress=False, images=False, param="normals")
+TINY = dict(preset="tiny", progress=False, figures=False, param="normals")
 
 
 @pytest.fixture
@@ -39,7 +39,7 @@ def _tilted(field, amount=0.3, seed=0):
 
 def test_iteration_0_is_the_source_with_the_minimiser_and_strengths_run_along_the_rotations():
     V, F = icosphere(3)
-    field = make_parameterization("normals", V, F, normals_local_step="minimiser")
+    field = build_parameterization("normals", V, F, normals_local_step="minimiser")
     np.testing.assert_allclose(field.parameter.detach().numpy(), source_normals(V, F), atol=1e-7)
     assert np.abs(field.vertices().detach().numpy() - V).max() < 1e-6
     _tilted(field)
@@ -61,7 +61,7 @@ def test_iteration_0_is_the_source_with_the_minimiser_and_strengths_run_along_th
 
 def test_the_gradient_reaches_the_normals_and_the_regulariser_sees_the_solved_mesh():
     V, F = icosphere(2)
-    field = _tilted(make_parameterization("normals", V, F, normals_local_step="minimiser"), 0.2)
+    field = _tilted(build_parameterization("normals", V, F, normals_local_step="minimiser"), 0.2)
     Vt = field.vertices()
     w = torch.randn_like(Vt)
     (Vt * w).sum().backward()
@@ -85,7 +85,7 @@ def test_held_vertices_and_mirrored_normals():
     from mideform.geometry.symmetry import mirror_pairs, reflection
     pair = mirror_pairs(V, "x")
     cons = Constraints(fixed, free, pair, reflection("x"))
-    field = _tilted(make_parameterization("normals", V, F, cons))
+    field = _tilted(build_parameterization("normals", V, F, cons))
     X = field.vertices().detach().numpy()
     assert np.abs(X[fixed] - V[fixed]).max() < 1e-6  # the held half stays
     assert np.abs(X[~fixed] - V[~fixed]).max() > 1e-3  # the rest moved
@@ -99,7 +99,7 @@ def test_a_fold_is_moved_back_along_the_rotations_where_it_crosses():
     BV = BV * [4, 0.3, 0.3]
     DV, DF = cube(2, size=1.0)
     V0, F = np.vstack([BV, DV * 0.6 + [1.2, 0.55, 0]]), np.vstack([BF, DF + len(BV)])
-    field = make_parameterization("normals", V0, F, normals_lambda=16.0, normals_local_step="minimiser")
+    field = build_parameterization("normals", V0, F, normals_lambda=16.0, normals_local_step="minimiser")
     n = source_normals(V0, F)
     th = 2.0 * np.clip((V0[:, 0] + 0.5) / 1.5, 0, 1) * (np.arange(len(V0)) < len(BV))  # bend from x = -0.5 on
     c, s = np.cos(th), np.sin(th)
@@ -140,7 +140,7 @@ def test_apply_at_the_runs_own_lambda_writes_its_result_and_another_lambda_anoth
     assert main(["apply", str(tmp_path / "r"), "--strength", "1", "--lambda", "8", "--out", str(tmp_path / "a.obj")]) == 0
     assert "at λ 8" in capsys.readouterr().out
     np.testing.assert_allclose(load_mesh(tmp_path / "a.obj").V_file, res, atol=1e-5)
-    out = apply_run(tmp_path / "r", [0.0, 1.0], tmp_path / "b.obj", images=False, lam=4.0)
+    out = apply_run(tmp_path / "r", [0.0, 1.0], tmp_path / "b.obj", figures=False, lam=4.0)
     assert out["parameterization"] == {"kind": "normals", "lambda": 4.0, "lambda_units": "cot", "local_step": "gis",
                                        "centring": "centroid"}
     at0, at4 = (load_mesh(p).V_file for p in out["outputs"])
@@ -150,14 +150,14 @@ def test_apply_at_the_runs_own_lambda_writes_its_result_and_another_lambda_anoth
     from mideform.geometry import normalize
     m = load_mesh(ball)
     V_unit, transform = normalize(m.V)
-    P = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)["state"]["param"]
+    P = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)["state"]["parameter"]
     with torch.no_grad():
         by_hand = NormalsSolver(V_unit, m.F, 4.0, local_step="gis")(P.double()).numpy()
     np.testing.assert_allclose(at4, m.to_file_order(transform.invert(by_hand)), atol=1e-5)
 
 
 def test_lambda_on_a_jacobian_run_or_a_bad_lambda_is_one_line(tmp_path, ball, capsys):
-    deform(ball, "a cube", None, tmp_path / "j", preset="tiny", progress=False, images=False)
+    deform(ball, "a cube", None, tmp_path / "j", preset="tiny", progress=False, figures=False)
     capsys.readouterr()
     assert main(["apply", str(tmp_path / "j"), "--strength", "1", "--lambda", "2", "--out", str(tmp_path / "x.obj")]) == 2
     err = capsys.readouterr().err.strip()

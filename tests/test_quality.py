@@ -17,7 +17,7 @@ from mideform.geometry.shapes import icosphere
 
 SOURCE = icosphere(3)  # 1,280 faces
 ITERS = 60  # of the demo preset's 200; the thresholds below are about half the full run's effect
-SHORT = dict(preset="demo", iters=ITERS, progress=False, images=False)
+SHORT = dict(preset="demo", iters=ITERS, progress=False, figures=False)
 CUBE_MIN_REDUCTION = 0.15  # Chamfer distance to a unit cube, the mesh scaled to unit volume
 PROPORTION_MIN = 1.15  # height/width ratio, up for "tall", down for "flat"
 

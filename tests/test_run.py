@@ -11,7 +11,7 @@ from conftest import interrupt_at
 
 from mideform.cli import main
 from mideform.io import load_mesh, write_obj
-from mideform.run.assemble import assemble
+from mideform.run.assemble import assemble, prepare_guidance
 from mideform.run import RunError, deform
 from mideform.geometry.shapes import icosphere
 
@@ -35,7 +35,7 @@ def mesh_with_unreferenced(tmp_path):
 
 def test_tiny_deform_writes_every_output(tmp_path, mesh_with_unreferenced):
     out = tmp_path / "run"
-    summary = deform(mesh_with_unreferenced, "a cube", "a sphere", out, images=True, **TINY)
+    summary = deform(mesh_with_unreferenced, "a cube", "a sphere", out, figures=True, **TINY)
     for name in ("result.obj", "source_colors.ply", "result_colors.ply", "config.json", "summary.json",
                  "log.jsonl", "checkpoint.pt", "renders/result_front.png", "renders/source_top.png",
                  "snapshots/iter_00002.obj", "snapshots/iter_00004.obj", "figures/turntable.gif",
@@ -54,7 +54,7 @@ def test_tiny_deform_writes_every_output(tmp_path, mesh_with_unreferenced):
     assert set(summary["final_losses"]) == {"clip", "delta_clip", "identity", "view_consistency", "total"}
     stages = summary["mean_time_per_stage_s"]
     # every stage of the loop is timed, and the stages add up to the time per iteration
-    assert all(stages[k] > 0 for k in ("poisson", "render_fwd", "render_bwd", "encoder_fwd", "encoder_bwd", "vc_features"))
+    assert all(stages[k] > 0 for k in ("solve", "render_fwd", "render_bwd", "guidance_fwd", "guidance_bwd"))
     assert sum(stages.values()) == pytest.approx(summary["mean_time_per_iteration_s"], abs=1e-3)
     rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
     assert [r["iter"] for r in rows] == [0, 1, 2, 3]
@@ -72,9 +72,9 @@ def test_tiny_deform_writes_every_output(tmp_path, mesh_with_unreferenced):
 
 
 def test_same_seed_same_result(tmp_path, mesh_with_unreferenced):
-    a = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "a", images=False, **TINY)
-    b = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "b", images=False, **TINY)
-    deform(mesh_with_unreferenced, "a cube", None, tmp_path / "c", images=False, seed=1, **TINY)
+    a = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "a", figures=False, **TINY)
+    b = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "b", figures=False, **TINY)
+    deform(mesh_with_unreferenced, "a cube", None, tmp_path / "c", figures=False, seed=1, **TINY)
     ra, rb, rc = (load_mesh(tmp_path / x / "result.obj").V_file for x in "abc")
     # equal up to float32 rounding: Mitsuba accumulates vertex gradients with parallel atomics
     assert np.abs(ra - rb).max() < 1e-5
@@ -83,7 +83,7 @@ def test_same_seed_same_result(tmp_path, mesh_with_unreferenced):
 
 
 def test_ctrl_c_then_resume_gives_the_uninterrupted_result(tmp_path, mesh_with_unreferenced, monkeypatch):
-    deform(mesh_with_unreferenced, "a cube", "a sphere", tmp_path / "straight", images=False, **TINY)
+    deform(mesh_with_unreferenced, "a cube", "a sphere", tmp_path / "straight", figures=False, **TINY)
     resume_normally = interrupt_at(monkeypatch, 3)
     code = main(["deform", str(mesh_with_unreferenced), "--prompt", "a cube", "--base-prompt", "a sphere",
                  "--preset", "tiny", "--out", str(tmp_path / "cut"), "--quiet", "--no-images"])
@@ -92,14 +92,14 @@ def test_ctrl_c_then_resume_gives_the_uninterrupted_result(tmp_path, mesh_with_u
     assert summary["interrupted"] and summary["iterations_done"] == 3
     assert (tmp_path / "cut" / "result.obj").is_file()  # outputs so far
     resume_normally()
-    summary = deform(mesh_with_unreferenced, "a cube", "a sphere", tmp_path / "cut", resume=True, images=False, **TINY)
+    summary = deform(mesh_with_unreferenced, "a cube", "a sphere", tmp_path / "cut", resume=True, figures=False, **TINY)
     assert summary["iterations_done"] == 4
     assert same_result(tmp_path / "cut", tmp_path / "straight")
 
 
 @pytest.mark.slow
 def test_kill_9_then_resume(tmp_path, mesh_with_unreferenced):
-    deform(mesh_with_unreferenced, "a cube", None, tmp_path / "straight", images=False, **TINY)
+    deform(mesh_with_unreferenced, "a cube", None, tmp_path / "straight", figures=False, **TINY)
     script = textwrap.dedent(f"""
         import os, signal
         from mideform.optimize.deformation import Deformation
@@ -111,12 +111,12 @@ def test_kill_9_then_resume(tmp_path, mesh_with_unreferenced):
             return real(self, t)
         Deformation.step = step
         deform({str(mesh_with_unreferenced)!r}, "a cube", None, {str(tmp_path / 'killed')!r}, preset="tiny",
-               progress=False, images=False)
+               progress=False, figures=False)
     """)
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=300)
     assert proc.returncode == -9
     assert not (tmp_path / "killed" / "result.obj").exists()
-    summary = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "killed", resume=True, images=False, **TINY)
+    summary = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "killed", resume=True, figures=False, **TINY)
     assert summary["iterations_done"] == 4
     rows = [json.loads(line) for line in (tmp_path / "killed" / "log.jsonl").read_text().splitlines()]
     assert [r["iter"] for r in rows] == [0, 1, 2, 3]  # no duplicated lines after the resume
@@ -124,7 +124,7 @@ def test_kill_9_then_resume(tmp_path, mesh_with_unreferenced):
 
 
 def test_non_finite_step_is_rolled_back(tmp_path, mesh_with_unreferenced):
-    from mideform.guidance.encoders import load_encoder
+    from mideform.guidance.clip.encoders import load_encoder
 
     enc = load_encoder("tiny")
     real_encode = enc.encode_image
@@ -136,7 +136,7 @@ def test_non_finite_step_is_rolled_back(tmp_path, mesh_with_unreferenced):
         return emb * float("nan") if calls["n"] == 2 else emb
 
     enc.encode_image = sometimes_nan
-    summary = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "nan", encoder=enc, images=False, **TINY)
+    summary = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "nan", encoder=enc, figures=False, **TINY)
     rows = [json.loads(line) for line in (tmp_path / "nan" / "log.jsonl").read_text().splitlines()]
     assert [r["rolled_back"] for r in rows] == [False, True, False, False]
     assert rows[1]["rejected"] == "loss" and rows[2]["lr"] == pytest.approx(rows[0]["lr"] / 2)
@@ -147,18 +147,18 @@ def test_non_finite_step_is_rolled_back(tmp_path, mesh_with_unreferenced):
 def test_lr_decay_falls_over_the_last_part_of_the_run(tmp_path, mesh_with_unreferenced):
     from mideform.config import ConfigError
 
-    deform(mesh_with_unreferenced, "a cube", None, tmp_path / "d", images=False, iters=8, lr_decay=0.5, **TINY)
+    deform(mesh_with_unreferenced, "a cube", None, tmp_path / "d", figures=False, iters=8, lr_decay=0.5, **TINY)
     lrs = [json.loads(line)["lr"] for line in (tmp_path / "d" / "log.jsonl").read_text().splitlines()]
     base = lrs[0]
     assert lrs[:4] == [base] * 4  # constant until the last half
     assert all(a > b > 0 for a, b in zip(lrs[3:], lrs[4:]))  # then strictly falling, never 0
     assert lrs[-1] < 0.2 * base
     # its checkpoint loads (a numpy step size in the optimizer's state once made torch.load refuse it)
-    again = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "d", images=False, iters=8, lr_decay=0.5,
+    again = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "d", figures=False, iters=8, lr_decay=0.5,
                    resume=True, **TINY)
     assert again["iterations_done"] == 8
     with pytest.raises(ConfigError, match="lr_decay=1.5"):
-        deform(mesh_with_unreferenced, "a cube", None, tmp_path / "bad", images=False, lr_decay=1.5, **TINY)
+        deform(mesh_with_unreferenced, "a cube", None, tmp_path / "bad", figures=False, lr_decay=1.5, **TINY)
 
 
 def test_view_elevations_follow_elev_beta(tmp_path, mesh_with_unreferenced):
@@ -169,7 +169,7 @@ def test_view_elevations_follow_elev_beta(tmp_path, mesh_with_unreferenced):
         cams = iteration_views(DeformConfig(views=400, elev_beta=beta), 0, 1.0).cameras
         assert lo < np.mean([c.elevation for c in cams]) < hi
     with pytest.raises(ConfigError, match="elev_beta=0"):
-        deform(mesh_with_unreferenced, "a cube", None, tmp_path / "bad", images=False, elev_beta=0, **TINY)
+        deform(mesh_with_unreferenced, "a cube", None, tmp_path / "bad", figures=False, elev_beta=0, **TINY)
 
 
 def test_flipped_views_are_drawn_and_never_paired_with_upright_ones(tmp_path, mesh_with_unreferenced):
@@ -188,7 +188,7 @@ def test_flipped_views_are_drawn_and_never_paired_with_upright_ones(tmp_path, me
         assert n_pairs > 0
     assert 0 < np.mean([c.upside_down for t in range(20) for c in iteration_views(cfg, t, 1.0).cameras]) < 1
     with pytest.raises(ConfigError, match="flip_views=2"):
-        deform(mesh_with_unreferenced, "a cube", None, tmp_path / "bad", images=False, flip_views=2, **TINY)
+        deform(mesh_with_unreferenced, "a cube", None, tmp_path / "bad", figures=False, flip_views=2, **TINY)
 
 
 def test_views_are_a_function_of_config_iteration_and_extent():
@@ -219,7 +219,7 @@ def test_framed_views_frame_the_source_to_its_own_size_and_reference_views_share
 
 
 def test_ablations_run(tmp_path, mesh_with_unreferenced):
-    s = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "v", param="vertices", vc=False, images=False, **TINY)
+    s = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "v", param="vertices", vc=False, figures=False, **TINY)
     assert "view_consistency" not in s["final_losses"] and s["final_losses"]["identity"] > 0
     config = json.loads((tmp_path / "v" / "config.json").read_text())["config"]
     assert config["param"] == "vertices" and config["vc"] is False
@@ -230,7 +230,7 @@ def test_scene_xml_input(tmp_path, mesh_with_unreferenced):
     text = (Path(__file__).parents[1] / "scenes" / "default.xml").read_text()
     scene.write_text(text.replace('value="$mesh"', f'value="{mesh_with_unreferenced.name}"'))
     before = scene.read_text()
-    s = deform(scene, "a cube", None, tmp_path / "s", images=False, **TINY)
+    s = deform(scene, "a cube", None, tmp_path / "s", figures=False, **TINY)
     assert s["mesh"]["vertices"] == 163
     assert (tmp_path / "s" / "scene.xml").is_file()
     assert scene.read_text() == before  # the user's file is untouched
@@ -264,7 +264,7 @@ def test_bad_run_arguments(capsys, tmp_path, mesh_with_unreferenced, monkeypatch
 
 def test_out_folder_of_another_run_is_refused(capsys, tmp_path, mesh_with_unreferenced):
     out = tmp_path / "o"
-    deform(mesh_with_unreferenced, "a cube", None, out, images=False, **TINY)
+    deform(mesh_with_unreferenced, "a cube", None, out, figures=False, **TINY)
     before = (out / "result.obj").read_bytes()
     code = main(["deform", str(mesh_with_unreferenced), "--prompt", "a cone", "--preset", "tiny", "--out", str(out), "--quiet"])
     assert code == 2 and "holds another run" in capsys.readouterr().err
@@ -289,8 +289,8 @@ def test_import_mideform_is_light_and_its_deform_and_apply_run(tmp_path):
             "assert 'torch' not in sys.modules, 'import mideform imported torch'\n"
             "from mideform.geometry.shapes import icosphere\n"
             f"s = mideform.deform(icosphere(1), 'a cube', None, {str(tmp_path / 'r')!r}, preset='tiny', iters=1,\n"
-            "                    images=False, progress=False)\n"
-            f"a = mideform.apply({str(tmp_path / 'r')!r}, [0.5], {str(tmp_path / 'half.obj')!r}, images=False)\n"
+            "                    figures=False, progress=False)\n"
+            f"a = mideform.apply({str(tmp_path / 'r')!r}, [0.5], {str(tmp_path / 'half.obj')!r}, figures=False)\n"
             "print(s['iterations_done'], a['written'])\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
@@ -308,7 +308,7 @@ def test_framed_cameras_fill_the_view_and_bad_camera_mode_is_refused(tmp_path, m
         assert 0.85 <= half_width / 2.0 <= 1.35
     assert resolve_config("demo").cameras == "framed" and resolve_config("cpu").cameras == "reference"
     with pytest.raises(ConfigError, match="cameras='close'"):
-        deform(mesh_with_unreferenced, "a cube", None, tmp_path / "o", images=False, cameras="close", **TINY)
+        deform(mesh_with_unreferenced, "a cube", None, tmp_path / "o", figures=False, cameras="close", **TINY)
     # a run with cameras="framed" renders from framed views: its first view is the framed camera
     seen = []
     real_set_view = Renderer.set_view
@@ -321,7 +321,7 @@ def test_framed_cameras_fill_the_view_and_bad_camera_mode_is_refused(tmp_path, m
 
     Renderer.set_view = recording
     try:
-        deform(mesh_with_unreferenced, "a cube", None, tmp_path / "f", images=False, cameras="framed", **TINY)
+        deform(mesh_with_unreferenced, "a cube", None, tmp_path / "f", figures=False, cameras="framed", **TINY)
     finally:
         Renderer.set_view = real_set_view
     cfg = resolve_config("tiny", prompt="a cube", cameras="framed")
@@ -347,29 +347,15 @@ def test_light_spread_bounds_the_angle_between_light_and_view():
 
 def test_a_run_made_before_a_setting_existed_resumes(tmp_path, mesh_with_unreferenced):
     out = tmp_path / "old"
-    deform(mesh_with_unreferenced, "a cube", None, out, images=False, **TINY)
+    deform(mesh_with_unreferenced, "a cube", None, out, figures=False, **TINY)
     run_file = out / "config.json"
     made = json.loads(run_file.read_text())
     del made["config"]["light_spread"]  # as written by a version without the setting
     run_file.write_text(json.dumps(made))
-    again = deform(mesh_with_unreferenced, "a cube", None, out, images=False, resume=True, **TINY)
+    again = deform(mesh_with_unreferenced, "a cube", None, out, figures=False, resume=True, **TINY)
     assert again["iterations_done"] == 4
     with pytest.raises(RunError, match="light_spread"):  # a real difference is still refused
-        deform(mesh_with_unreferenced, "a cube", None, out, images=False, resume=True, light_spread=10.0, **TINY)
-
-
-def test_a_run_made_with_a_removed_setting_resumes_at_the_value_still_computed(tmp_path, mesh_with_unreferenced):
-    out = tmp_path / "old"
-    deform(mesh_with_unreferenced, "a cube", None, out, images=False, **TINY)
-    run_file = out / "config.json"
-    made = json.loads(run_file.read_text())
-    made["config"]["delta_order"] = "reference"  # as written by a version that had --delta-order
-    run_file.write_text(json.dumps(made))
-    assert deform(mesh_with_unreferenced, "a cube", None, out, images=False, resume=True, **TINY)["iterations_done"] == 4
-    made["config"]["delta_order"] = "normalized"  # another objective than this version computes: refused
-    run_file.write_text(json.dumps(made))
-    with pytest.raises(RunError, match="delta_order"):
-        deform(mesh_with_unreferenced, "a cube", None, out, images=False, resume=True, **TINY)
+        deform(mesh_with_unreferenced, "a cube", None, out, figures=False, resume=True, light_spread=10.0, **TINY)
 
 
 def test_paper_preset_without_clip_weights_is_refused_unless_an_encoder_is_given(capsys, tmp_path,
@@ -385,12 +371,12 @@ def test_paper_preset_without_clip_weights_is_refused_unless_an_encoder_is_given
     assert not (tmp_path / "p").exists()
     # with an encoder named, the paper's settings run (here 1 iteration of them with the tiny model)
     s = deform(mesh_with_unreferenced, "a cube", None, tmp_path / "q", preset="paper", encoder="tiny", iters=1,
-               views=2, res=32, spp=1, images=False, progress=False)
+               views=2, res=32, spp=1, figures=False, progress=False)
     assert s["iterations_done"] == 1
 
 
 def test_the_identity_regulariser_starts_at_the_normal_columns_cost(tmp_path, mesh_with_unreferenced):
-    deform(mesh_with_unreferenced, "a cube", None, tmp_path / "i", images=False, **TINY)
+    deform(mesh_with_unreferenced, "a cube", None, tmp_path / "i", figures=False, **TINY)
     rows = [json.loads(line) for line in (tmp_path / "i" / "log.jsonl").read_text().splitlines()]
     # J0 = I - nn^T per face: (J0 - I)^2 averaged over the 9 entries is 1/9 on every face
     assert rows[0]["identity"] == pytest.approx(1 / 9, rel=1e-4)
@@ -398,7 +384,7 @@ def test_the_identity_regulariser_starts_at_the_normal_columns_cost(tmp_path, me
 
 def test_best_meshes_are_the_vertices_of_the_lowest_losses(tmp_path, mesh_with_unreferenced):
     out = tmp_path / "b"
-    s = deform(mesh_with_unreferenced, "a cube", "a sphere", out, images=False, snapshot_every=1, **TINY)
+    s = deform(mesh_with_unreferenced, "a cube", "a sphere", out, figures=False, snapshot_every=1, **TINY)
     rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
     src = load_mesh(mesh_with_unreferenced)
     for name in ("clip", "total"):
@@ -422,7 +408,7 @@ def test_a_z_up_mesh_is_deformed_upright_and_written_back_z_up(tmp_path):
     assert inspect_mesh(path, up="+z")["height_over_width"] == pytest.approx(3.0, rel=1e-6)
     assert inspect_mesh(path)["height_over_width"] == pytest.approx(1 / 3, rel=1e-6)  # taken as +y: lying down
     out = tmp_path / "r"
-    deform(path, "a cube", None, out, images=False, up="+z", **TINY)
+    deform(path, "a cube", None, out, figures=False, up="+z", **TINY)
     res = load_mesh(out / "result.obj").V_file
     ext = res.max(0) - res.min(0)
     assert ext[2] > 2.5 * max(ext[0], ext[1])  # still standing along z, in the input's frame
@@ -480,7 +466,7 @@ def test_a_textured_obj_comes_out_textured(tmp_path):
 
     Image.new("RGB", (4, 4), (150, 90, 40)).save(folder / "tex" / "wood.png")
     out = tmp_path / "out"
-    deform(folder / "box.obj", "a cube", None, out, images=False, **TINY)
+    deform(folder / "box.obj", "a cube", None, out, figures=False, **TINY)
     result = (out / "result.obj").read_text().splitlines()
     source = text.splitlines()
     assert len(result) == len(source)
@@ -552,7 +538,7 @@ def test_a_ply_with_colours_and_uvs_keeps_them(tmp_path):
     faces = [f"3 {a} {b} {c}" for a, b, c in F]
     (tmp_path / "ball.ply").write_text(header + "\n" + "\n".join(rows + faces) + "\n")
     out = tmp_path / "o"
-    deform(tmp_path / "ball.ply", "a cube", None, out, images=False, **TINY)
+    deform(tmp_path / "ball.ply", "a cube", None, out, figures=False, **TINY)
     from mideform.io.ply import ply_vertex_properties
 
     props = ply_vertex_properties(out / "result.ply")
@@ -587,7 +573,7 @@ def test_growing_a_framed_runs_mesh_changes_none_of_the_images_its_directional_l
 
     from mideform.config import resolve_config
     from mideform.geometry.shapes import icosphere
-    from mideform.guidance.encoders import load_encoder
+    from mideform.guidance.clip.encoders import load_encoder
     from mideform.render.formation import ImageFormation
 
     V, F = icosphere(2)
@@ -601,9 +587,26 @@ def test_growing_a_framed_runs_mesh_changes_none_of_the_images_its_directional_l
     monkeypatch.setattr(ImageFormation, "images", watch)
     for cameras, unchanged in (("framed", True), ("reference", False)):
         cfg = resolve_config("tiny", prompt="a cube", base_prompt="a sphere", cameras=cameras, views=2, vc=False)
-        d = assemble(V, F, cfg, load_encoder("tiny"))
+        d = assemble(V, F, cfg, prepare_guidance(cfg, encoder=load_encoder("tiny")))
         with torch.no_grad():
-            d.param.parameter.mul_(1.3)  # every Jacobian ×1.3: the sphere grown 1.3 times
+            d.parameterization.parameter.mul_(1.3)  # every Jacobian ×1.3: the sphere grown 1.3 times
         d.step(0)
         change = float((seen["mesh"] - seen["source"]).abs().mean())
         assert (change < 1e-3) == unchanged, (cameras, change)
+
+
+def test_a_checkpoint_of_another_format_is_refused_in_one_line(tmp_path, mesh_with_unreferenced):
+    import torch
+
+    from mideform.run import apply_run
+
+    out = tmp_path / "old"
+    deform(mesh_with_unreferenced, "a cube", None, out, figures=False, **TINY)
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=True)
+    ckpt["format"] = 1
+    torch.save(ckpt, out / "checkpoint.pt")
+    for attempt in (lambda: apply_run(out, [1.0], tmp_path / "a.obj"),
+                    lambda: deform(mesh_with_unreferenced, "a cube", None, out, figures=False, resume=True, **TINY)):
+        with pytest.raises(RunError, match="checkpoint format 1, this one reads 2") as err:
+            attempt()
+        assert "\n" not in str(err.value)

@@ -110,7 +110,7 @@ def test_a_run_folder_from_before_the_units_replays_as_it_was_made(tmp_path, cap
     V, F = icosphere(3)
     ball = tmp_path / "ball.obj"
     write_obj(ball, V, F)
-    deform(ball, "a cube", "a sphere", tmp_path / "r", preset="tiny", progress=False, images=False, param="normals",
+    deform(ball, "a cube", "a sphere", tmp_path / "r", preset="tiny", progress=False, figures=False, param="normals",
            normals_local_step="minimiser", normals_lambda=8.0)
     run_file = tmp_path / "r" / "config.json"
     meta = json.loads(run_file.read_text())
@@ -121,7 +121,7 @@ def test_a_run_folder_from_before_the_units_replays_as_it_was_made(tmp_path, cap
     assert "at λ 16" in capsys.readouterr().out
     m = load_mesh(ball)
     V_unit, transform = normalize(m.V)
-    P = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)["state"]["param"]
+    P = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)["state"]["parameter"]
     with torch.no_grad():
         by_hand = NormalsSolver(V_unit, m.F, 16.0, local_step="minimiser")(P.double()).numpy()
     np.testing.assert_allclose(load_mesh(tmp_path / "old.obj").V_file, m.to_file_order(transform.invert(by_hand)),

@@ -1,6 +1,13 @@
-"""Score distillation: the gradient against a hand computation (both CFG forms, w(t), the cascade's
-inputs), the loaders' checks and refusals, the Hugging Face cache without the network, the prompt
-cache, and the guidance in a run. Every model is a tiny random one built here from a config."""
+"""Score distillation with models: the gradient through a tiny IF UNet against a hand computation, the
+cascade's stage II, v-prediction, SD's latents, the loaders' checks and refusals, the Hugging Face cache
+without the network, the prompt cache, the settings, and the guidance in a run. Every model is a tiny
+random one built here from a config (tiny_diffusion.py); the tiny IF stages are built from IF's own
+block types, which ``test_the_tiny_if_stages_are_built_as_if_builds_its_own`` checks.
+
+The pure maths (the gradient with a stand-in predictor, CFG's forms, timesteps, schedules, view words)
+is in test_score_distillation_maths.py and runs without diffusers; here only the tests that build or
+load a model skip without the [diffusion] extra (``needs_diffusers``, and the ``models`` fixture)."""
+import importlib.util
 import json
 import socket
 
@@ -9,22 +16,33 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-pytest.importorskip("diffusers", reason="the [diffusion] extra (diffusers, transformers) is not installed")
+import tiny_diffusion as tiny
+from mideform.config import ConfigError, resolve_config
+from mideform.guidance.diffusion.models import DiffusionError, check_folder, parse_spec, resolve_folder
+from mideform.guidance.diffusion.prompt_embeddings import prompt_embeddings
+from mideform.guidance.diffusion.score_distillation import cascaded_condition, sds_gradient
+from mideform.guidance.diffusion.score_model import load_score_model
+from mideform.guidance.diffusion.weight_schedule import stage_weight_schedule
 
-import tiny_diffusion as tiny  # noqa: E402
 
-from mideform.config import ConfigError, resolve_config  # noqa: E402
-from mideform.guidance.diffusion_models import DiffusionError, check_folder, parse_spec, resolve_folder  # noqa: E402
-from mideform.guidance.prompt_embeddings import prompt_embeddings  # noqa: E402
-from mideform.guidance.score_distillation import (cascaded_condition, guided_noise, sds_gradient, sds_loss,  # noqa: E402
-                                                  timestep_bounds)
-from mideform.guidance.score_model import load_score_model  # noqa: E402
-from mideform.guidance.sds_guidance import view_suffix  # noqa: E402
-from mideform.guidance.weight_schedule import ramp  # noqa: E402
+
+def _installed(name: str) -> bool:
+    """Whether ``name`` can be imported, without importing it (diffusers takes seconds)."""
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):  # a blocked import (sys.modules[name] = None, or a refusing finder)
+        return False
+
+
+EXTRA_MISSING = "the [diffusion] extra (diffusers, transformers) is not installed"
+needs_diffusers = pytest.mark.skipif(not (_installed("diffusers") and _installed("transformers")), reason=EXTRA_MISSING)
+T5 = tiny.T5_WIDTH  # the width of IF's text embeddings (its UNets project them to their cross-attention width)
 
 
 @pytest.fixture(scope="module")
 def models(tmp_path_factory):
+    pytest.importorskip("diffusers", reason=EXTRA_MISSING)
+    pytest.importorskip("transformers", reason=EXTRA_MISSING)
     root = tmp_path_factory.mktemp("diffusion")
     return {"if1": tiny.if_stage1(root / "if1"), "if2": tiny.if_stage2(root / "if2"),
             "sd": tiny.stable_diffusion(root / "sd"), "sd_v": tiny.stable_diffusion(root / "sd_v", "v_prediction")}
@@ -42,7 +60,7 @@ def test_the_gradient_is_w_t_times_the_guided_noise_less_the_noise(models, form)
     x0 = torch.rand(2, 3, 64, 64, generator=g) * 2 - 1
     noise = torch.randn(2, 3, 64, 64, generator=g)
     t = torch.tensor([30, 700])
-    text, uncond = torch.randn(2, 77, 16, generator=g), torch.randn(2, 77, 16, generator=g)
+    text, uncond = torch.randn(2, 77, T5, generator=g), torch.randn(2, 77, T5, generator=g)
     got = sds_gradient(m.predict, x0, t, noise, m.alphas_cumprod, m.add_noise, text, uncond, 7.5, form)
     # by hand: the noised image, both predictions separately, the guidance, w(t)
     ab = m.scheduler.alphas_cumprod[t].view(-1, 1, 1, 1)
@@ -54,13 +72,6 @@ def test_the_gradient_is_w_t_times_the_guided_noise_less_the_noise(models, form)
     assert got.abs().max() > 0
 
 
-def test_the_two_cfg_forms_differ_by_one_in_the_scale():
-    a, b = torch.randn(3, 3), torch.randn(3, 3)
-    torch.testing.assert_close(guided_noise(a, b, 100.0, "gis"), guided_noise(a, b, 101.0, "standard"))
-    with pytest.raises(ValueError):
-        guided_noise(a, b, 1.0, "other")
-
-
 def test_the_cascaded_stage_two_takes_the_upsampled_image_noised_at_s(models):
     m = load_score_model(parse_spec(f"if:{models['if2']}", 2))
     g = torch.Generator().manual_seed(1)
@@ -68,7 +79,7 @@ def test_the_cascaded_stage_two_takes_the_upsampled_image_noised_at_s(models):
     x0 = torch.rand(1, 3, 256, 256, generator=g) * 2 - 1
     t, s = torch.tensor([500]), torch.tensor([100])
     noise_t, noise_s = torch.randn(1, 3, 256, 256, generator=g), torch.randn(1, 3, 256, 256, generator=g)
-    text, uncond = torch.randn(1, 77, 16, generator=g), torch.randn(1, 77, 16, generator=g)
+    text, uncond = torch.randn(1, 77, T5, generator=g), torch.randn(1, 77, T5, generator=g)
     cond = cascaded_condition(z0, s, noise_s, m.add_noise, 256)
     ab_s = m.scheduler.alphas_cumprod[s].view(-1, 1, 1, 1)
     up = F.interpolate(z0, (256, 256), mode="bilinear", align_corners=False)
@@ -86,17 +97,6 @@ def test_the_cascaded_stage_two_takes_the_upsampled_image_noised_at_s(models):
     assert (other - got).abs().max() > 1e-6
 
 
-def test_the_loss_gradient_is_g_over_b_and_clipping_clamps():
-    x = torch.randn(4, 3, 8, 8, requires_grad=True)
-    g = torch.randn(4, 3, 8, 8)
-    sds_loss(x, g).backward()
-    torch.testing.assert_close(x.grad, g / 4)
-    assert timestep_bounds(1000, 0.02, 0.98) == (20, 980)
-    assert timestep_bounds(1000, 1.0, 1.0) == (999, 999)  # never an empty range
-    with pytest.raises(ValueError):
-        timestep_bounds(1000, 0.5, 0.2)
-
-
 def test_a_v_prediction_model_is_turned_into_noise(models):
     m = load_score_model(parse_spec(f"sd:{models['sd_v']}"))
     assert m.v_prediction and m.kind == "sd"
@@ -107,7 +107,7 @@ def test_a_v_prediction_model_is_turned_into_noise(models):
 
 
 def test_sd_latents_are_the_vaes_with_one_views_encoder_recomputed_at_a_time(models):
-    from mideform.guidance.sds_guidance import SdsGuidance
+    from mideform.guidance.diffusion.guidance import SdsGuidance
 
     m = load_score_model(parse_spec(f"sd:{models['sd']}"))
     cfg = resolve_config("tiny", prompt="a cube", guidance="sds", diffusion=f"sd:{models['sd']}")
@@ -129,6 +129,44 @@ def test_sd_latents_are_the_vaes_with_one_views_encoder_recomputed_at_a_time(mod
 
 
 # --- finding and checking models ------------------------------------------------------------------
+IF_BLOCKS = {"down_block_types": ["ResnetDownsampleBlock2D"] * 3 + ["SimpleCrossAttnDownBlock2D"],
+             "mid_block_type": "UNetMidBlock2DSimpleCrossAttn",
+             "up_block_types": ["SimpleCrossAttnUpBlock2D"] + ["ResnetUpsampleBlock2D"] * 3}
+IF_OPTIONS = {"encoder_hid_dim_type": "text_proj", "addition_embed_type": "text", "cross_attention_norm": "group_norm",
+              "resnet_time_scale_shift": "scale_shift", "act_fn": "gelu"}
+IF_STAGE1 = {"class_embed_type": None, "time_embedding_act_fn": None, "mid_block_scale_factor": 1}
+IF_STAGE2 = {"class_embed_type": "timestep", "time_embedding_act_fn": "gelu", "mid_block_scale_factor": 1.414}
+
+
+def test_the_tiny_if_stages_are_built_as_if_builds_its_own(models, tmp_path):
+    """IF-I's and IF-II's block types and options in the saved configs (not Stable Diffusion's), T5's
+    states projected from their own width, which is not the cross-attention's, and the loaded UNets'
+    added-KV attention, the projection and the pooled text embedding as diffusers builds them."""
+    from diffusers.models.attention_processor import AttnAddedKVProcessor, AttnAddedKVProcessor2_0
+    from diffusers.models.embeddings import TextTimeEmbedding
+
+    for key, stage, own in (("if1", 1, IF_STAGE1), ("if2", 2, IF_STAGE2)):
+        config = json.loads((models[key] / "unet" / "config.json").read_text())
+        t5 = json.loads((models[key] / "text_encoder" / "config.json").read_text())
+        assert {k: config.get(k) for k in IF_BLOCKS} == IF_BLOCKS, key
+        assert {k: config.get(k) for k in (*IF_OPTIONS, *own)} == {**IF_OPTIONS, **own}, key
+        assert t5["model_type"] == "t5" and config["encoder_hid_dim"] == t5["d_model"] == T5, key
+        assert config["cross_attention_dim"] != t5["d_model"], key
+        m = load_score_model(parse_spec(f"if:{models[key]}", stage))
+        processors = {type(p) for p in m.unet.attn_processors.values()}
+        assert processors and processors <= {AttnAddedKVProcessor, AttnAddedKVProcessor2_0}, (key, processors)
+        proj = m.unet.encoder_hid_proj
+        assert (proj.in_features, proj.out_features) == (t5["d_model"], config["cross_attention_dim"]), key
+        assert isinstance(m.unet.add_embedding, TextTimeEmbedding), key
+        assert (m.unet.class_embedding is not None) == (stage == 2), key
+    # the text encoder's embeddings, as prompt_embeddings gives them, are T5's width, which the UNet takes
+    emb, uncond, _ = prompt_embeddings(parse_spec(f"if:{models['if1']}"), models["if1"], ["a cube"], cache=tmp_path)
+    assert emb["a cube"].shape == uncond.shape == (1, 77, T5)
+    m = load_score_model(parse_spec(f"if:{models['if1']}"))
+    out = m.predict(torch.zeros(2, 3, 64, 64), torch.tensor([10, 10]), torch.cat([emb["a cube"], uncond]))
+    assert out.shape == (2, 6, 64, 64) and (out[0] - out[1]).abs().max() > 0  # the text reaches the noise
+
+
 def test_specs():
     assert parse_spec("if").source == "DeepFloyd/IF-I-XL-v1.0"
     assert parse_spec("if:m").source == "DeepFloyd/IF-I-M-v1.0"
@@ -186,6 +224,7 @@ def no_network(monkeypatch):
     monkeypatch.setattr(socket, "create_connection", refuse)
 
 
+@needs_diffusers
 def test_a_model_in_the_hub_cache_loads_without_the_network(tmp_path, monkeypatch, no_network):
     cache = tiny.hub_cache(tmp_path / "hub", "someone/tiny-sd", tiny.stable_diffusion)
     monkeypatch.setenv("HF_HUB_CACHE", str(cache))
@@ -214,18 +253,6 @@ def test_the_prompt_cache_hits_misses_and_keys_by_model(models, tmp_path, no_net
     assert r4["misses"] == 2  # another model's encoder: its own entries
 
 
-def test_view_words_and_the_stage_two_schedule():
-    assert view_suffix(10, 0) == ", front view" and view_suffix(10, 180) == ", back view"
-    assert view_suffix(10, 90) == ", side view" and view_suffix(70, 0) == ", overhead view"
-    assert view_suffix(10, -40) == ", front view" and view_suffix(10, 400) == ", front view"
-    w = ramp("0.0>0.2:1000; 0.2>0.3:750")
-    assert w(0) == 0.0 and w(999) == pytest.approx(0.2) and w(1749) == pytest.approx(0.3) and w(5000) == 0.3
-    assert w(499) == pytest.approx(0.2 * 499 / 999)
-    for bad in ("0.1>0.2", "x", "0.1:0"):
-        with pytest.raises(ValueError):
-            ramp(bad)
-
-
 # --- settings ------------------------------------------------------------------------------------------
 def test_sds_turns_the_clip_terms_off_unless_weighted():
     c = resolve_config("demo", prompt="a cube", guidance="sds")
@@ -252,7 +279,7 @@ def test_the_geometry_in_style_preset():
         ("normals", 8.0, "sds", "if", 2500, 0.002, 2)
     assert (c.w_sds, c.alpha, c.w_clip, c.beta, c.guidance_scale, c.cfg_form, c.views, c.res) == \
         (100.0, 0.0, 0.0, 0.0, 100.0, "gis", 8, 512)
-    assert ramp(c.stage2_weight)(999) == pytest.approx(0.2)
+    assert stage_weight_schedule(c.stage2_weight)(999) == pytest.approx(0.2)
     assert (c.dist_max, c.elev_beta, c.fov_min, c.fov_max, c.fov, c.background, c.guidance_res, c.normals_centring,
             c.light, c.scene, c.tone, c.recentre, c.t_min, c.t_max) == \
         (3.0, 1.0, 60.0, 60.0, "reference", "white", 224, "rescale", "cosine", "reference", "linear", True, 0.02, 0.98)
@@ -286,7 +313,7 @@ def test_a_tiny_sds_run_moves_the_mesh_with_the_region_symmetry_and_intersection
     write_obj(tmp_path / "ball.obj", V, F)
     s = deform(tmp_path / "ball.obj", "a cube", None, tmp_path / "r", preset="tiny", guidance="sds",
                diffusion=f"if:{models['if1']}", diffusion_stage2=f"if:{models['if2']}", stage2_weight="0.5",
-               region="box:-2,-0.2,-2,2,2,2", symmetry="x", sds_passes=2, lr=0.02, progress=False, images=False)
+               region="box:-2,-0.2,-2,2,2,2", symmetry="x", sds_passes=2, lr=0.02, progress=False, figures=False)
     assert s["guidance"]["kind"] == "sds" and s["guidance"]["stage2"]["kind"] == "if2"
     assert s["encoder"] is None and "rss" in s["peak_memory_mib"]
     assert s["intersections"]["new_pairs_after"] == 0  # the mesh written adds no self-intersection
@@ -310,28 +337,27 @@ def test_two_passes_step_with_g1_then_g1_plus_g2_both_at_the_first_parameters(mo
     cleared in between, both at the iteration's first parameters. Each pass's gradient is
     recomputed here on its own from the same parameters, views and noise."""
     from mideform.geometry.shapes import icosphere
-    from mideform.guidance.sds_guidance import load_diffusion
-    from mideform.run.assemble import assemble
+    from mideform.run.assemble import assemble, prepare_guidance
 
     monkeypatch.setenv("MIDEFORM_CACHE", str(tmp_path / "cache"))
     V, F = icosphere(2)
     cfg = resolve_config("tiny", prompt="a cube", guidance="sds", diffusion=f"if:{models['if1']}", sds_passes=2,
                          lr=0.05, t_min=0.3, t_max=0.7)
-    d = assemble(V, F, cfg, None, diffusion=load_diffusion(cfg))
+    d = assemble(V, F, cfg, prepare_guidance(cfg))
     grads, step = [], d.optimizer.step
-    monkeypatch.setattr(d.optimizer, "step", lambda: (grads.append(d.param.parameter.grad.clone()), step())[1])
-    start = d.param.parameter.detach().clone()
+    monkeypatch.setattr(d.optimizer, "step", lambda: (grads.append(d.parameterization.parameter.grad.clone()), step())[1])
+    start = d.parameterization.parameter.detach().clone()
     d.step(0)
     assert len(grads) == 2
     g1, g12 = grads
     # each pass alone, at the parameters the iteration started from: the same render, pass 0 then pass 1
     from mideform.optimize.views import iteration_views
     from mideform.guidance.guidance import Clock
-    from mideform.guidance.losses import loss_weights
+    from mideform.optimize.losses import loss_weights
 
-    e = assemble(V, F, cfg, None, diffusion=load_diffusion(cfg))
+    e = assemble(V, F, cfg, prepare_guidance(cfg))
     with torch.no_grad():
-        e.param.parameter.copy_(start)
+        e.parameterization.parameter.copy_(start)
     extent = float((V.max(0) - V.min(0)).max()) / 2
     views = iteration_views(cfg, 0, extent, e.source_extent)
     alone, w = [], loss_weights(cfg)
@@ -339,7 +365,7 @@ def test_two_passes_step_with_g1_then_g1_plus_g2_both_at_the_first_parameters(mo
         terms = e.losses(e.vertices(), views, Clock(), pass_index=k)
         e.optimizer.zero_grad()
         sum(w[n] * v for n, v in terms.items()).backward()
-        alone.append(e.param.parameter.grad.clone())
+        alone.append(e.parameterization.parameter.grad.clone())
     torch.testing.assert_close(g1, alone[0], atol=1e-6, rtol=1e-4)
     torch.testing.assert_close(g12, alone[0] + alone[1], atol=1e-6, rtol=1e-4)
     assert (alone[1] - alone[0]).abs().max() > 1e-6 * alone[0].abs().max()  # fresh noise: another gradient
@@ -361,8 +387,8 @@ def test_importing_mideform_turns_the_hub_offline_unless_downloads_are_allowed()
 def test_stable_diffusion_guidance_reaches_the_views_through_its_vae(models, tmp_path, monkeypatch):
     from types import SimpleNamespace
 
-    from mideform.guidance.guidance import Clock, Seen
-    from mideform.guidance.sds_guidance import SdsGuidance
+    from mideform.guidance.guidance import Clock, RenderedViews
+    from mideform.guidance.diffusion.guidance import SdsGuidance
 
     monkeypatch.setenv("MIDEFORM_CACHE", str(tmp_path / "cache"))
     spec = parse_spec(f"sd:{models['sd']}")
@@ -372,16 +398,29 @@ def test_stable_diffusion_guidance_reaches_the_views_through_its_vae(models, tmp
     sds = SdsGuidance(cfg, load_score_model(spec), None, emb, uncond)
     images = torch.rand(2, 3, 32, 32, requires_grad=True)
     cams = [SimpleNamespace(elevation=10.0, azimuth=0.0), SimpleNamespace(elevation=80.0, azimuth=90.0)]
-    loss = sds.terms(Seen(images, SimpleNamespace(cameras=cams, iteration=3), None, ()), Clock())["sds"]
+    loss = sds.terms(RenderedViews(images, SimpleNamespace(cameras=cams, iteration=3), None, ()), Clock())["sds"]
     loss.backward()
     assert torch.isfinite(images.grad).all() and images.grad.abs().max() > 0
 
 
-def test_bench_refuses_score_distillation_in_one_line(capsys):
+def test_bench_times_score_distillation_through_the_registry(models, tmp_path, monkeypatch, capsys):
+    """bench builds its guidance as a run does, so it times score distillation's stages too."""
     from mideform.cli import main
 
-    assert main(["bench", "--guidance", "sds", "--timed-iters", "1"]) == 2
-    assert "benchmarks/sds_speed.py" in capsys.readouterr().err
+    monkeypatch.setenv("MIDEFORM_CACHE", str(tmp_path / "cache"))
+    assert main(["bench", "--preset", "tiny", "--guidance", "sds", "--diffusion", f"if:{models['if1']}",
+                 "--timed-iters", "1", "--subdivisions", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "guidance sds" in out and "guidance_fwd" in out
+
+
+def test_bench_of_a_missing_model_is_one_line(capsys, tmp_path, monkeypatch):
+    from mideform.cli import main
+
+    monkeypatch.setenv("MIDEFORM_CACHE", str(tmp_path / "cache"))
+    assert main(["bench", "--guidance", "sds", "--diffusion", f"if:{tmp_path / 'nowhere'}", "--timed-iters", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("mideform: error:")
 
 
 def test_clip_terms_weighted_beside_score_distillation_run_both(models, tmp_path, monkeypatch):
@@ -390,7 +429,7 @@ def test_clip_terms_weighted_beside_score_distillation_run_both(models, tmp_path
 
     monkeypatch.setenv("MIDEFORM_CACHE", str(tmp_path / "cache"))
     s = deform(icosphere(2), "a cube", None, tmp_path / "r", preset="tiny", iters=2, guidance="sds",
-               diffusion=f"if:{models['if1']}", w_clip=0.5, progress=False, images=False)
+               diffusion=f"if:{models['if1']}", w_clip=0.5, progress=False, figures=False)
     assert s["guidance"]["kind"] == "combined" and s["encoder"] is not None
     row = json.loads((tmp_path / "r" / "log.jsonl").read_text().splitlines()[-1])
     assert "clip" in row and "sds" in row

@@ -1,10 +1,10 @@
-"""mideform.guidance.encoders.stem: the convolutional ViT stem, its reduced-stride tokens and its loading."""
+"""mideform.guidance.clip.encoders.stem: the convolutional ViT stem, its reduced-stride tokens and its loading."""
 import pytest
 import torch
 
-from mideform.guidance.encoders import ClipEncoder, EncoderError
-from mideform.guidance.encoders.specs import tiny_config
-from mideform.guidance.encoders.stem import ConvStem
+from mideform.guidance.clip.encoders import ClipEncoder, EncoderError
+from mideform.guidance.clip.encoders.specs import tiny_config
+from mideform.guidance.clip.encoders.stem import ConvStem
 
 
 def _stem(seed=0):

@@ -128,7 +128,7 @@ def test_the_command_line_leaves_out_the_settings_that_are_off_and_those_they_sw
 def test_the_architecture_is_the_shipped_weights_and_they_are_float16():
     from safetensors.torch import load_file
 
-    from mideform.guidance.encoders.clip import ClipEncoder
+    from mideform.guidance.clip.encoders.clip import ClipEncoder
 
     model = ClipEncoder("bundled", None, config=MODEL_CONFIG, seed=0).model
     assert sum(p.numel() for p in model.parameters()) == 7_054_489
@@ -343,7 +343,7 @@ def test_the_six_shipped_stages_run_at_tiny_sizes_each_from_the_one_before(tmp_p
     ``--cache``), without the reference meshes."""
     from safetensors.torch import load_file
 
-    from mideform.guidance.encoders.clip import ClipEncoder
+    from mideform.guidance.clip.encoders.clip import ClipEncoder
     from training.train_bundled import main
 
     shipped = load_file(str(SHIPPED / "bundled.safetensors"))

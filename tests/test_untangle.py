@@ -13,7 +13,7 @@ from mideform.geometry.shapes import cube
 from mideform.io import load_mesh, mesh_from_arrays, write_obj
 from mideform.run.outputs import untangled
 
-TINY = dict(preset="tiny", iters=1, views=2, res=16, spp=1, progress=False, images=False)
+TINY = dict(preset="tiny", iters=1, views=2, res=16, spp=1, progress=False, figures=False)
 
 
 def two_cubes():
@@ -56,8 +56,14 @@ def test_a_result_that_intersects_itself_is_written_where_it_does_not(tmp_path, 
     loaded = load_mesh(path)
     V_unit, transform = normalize(loaded.V)
     crossing = transform.apply(pushed(loaded.V, 1.0))  # what the run "made": the cubes overlapping
-    monkeypatch.setattr(mideform.run.loop, "_current_vertices", lambda d: crossing)
-    summary = mideform.run.deform(path, "a cube", None, tmp_path / "run", **TINY)
+
+    def made(d):  # the offsets that give it, so that the mesh and its parameter agree
+        with torch.no_grad():
+            d.parameterization.parameter.copy_(torch.from_numpy(crossing) - d.parameterization.V0)
+        return crossing
+
+    monkeypatch.setattr(mideform.run.loop, "_current_vertices", made)
+    summary = mideform.run.deform(path, "a cube", None, tmp_path / "run", param="vertices", **TINY)
     record = summary["intersections"]
     assert record["new_pairs_before"] > 0 and record["new_pairs_after"] == 0 and 0.5 - 1 / 64 <= record["s"] <= 0.5
     written = load_mesh(tmp_path / "run" / "result.obj").V_file
@@ -104,9 +110,9 @@ def test_a_source_that_intersects_itself_keeps_its_own_and_gets_none_new(tmp_pat
 def test_apply_lowers_a_strength_that_would_intersect_and_reports_it(tmp_path, capsys):
     V, F = two_cubes()
     _, ckpt = vertex_run(tmp_path, V, F)
-    D = torch.zeros_like(ckpt["state"]["param"])
+    D = torch.zeros_like(ckpt["state"]["parameter"])
     D[: len(V) // 2, 0] = 0.3  # unit frame (scale 0.8): the left cube 0.375 right of where it was; the gap is 0.5
-    ckpt["state"]["param"] = D
+    ckpt["state"]["parameter"] = D
     torch.save(ckpt, tmp_path / "run" / "checkpoint.pt")
     capsys.readouterr()
     assert main(["apply", str(tmp_path / "run"), "--strength", "1,2", "--out", str(tmp_path / "s.obj"),

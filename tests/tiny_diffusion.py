@@ -1,6 +1,7 @@
 """Tiny random diffusion pipelines for the tests, built from configs and saved with ``save_pretrained``:
-DeepFloyd IF stage I and II (a T5 text encoder) and Stable Diffusion (a CLIP text encoder and a VAE).
-Tokenizers are made here with ``tokenizers`` (a word-level vocabulary), never committed."""
+DeepFloyd IF stage I and II (a T5 text encoder; UNets of IF's own block types, ``if_unet``) and Stable
+Diffusion (a CLIP text encoder, SD's block types and a VAE). Tokenizers are made here (a word-level
+vocabulary with ``tokenizers``; IF stage I's a sentencepiece model), never committed."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -22,14 +23,49 @@ def tokenizer():
 
 
 def unet(in_channels: int, out_channels: int, **kw):
+    """A Stable Diffusion UNet: SD's block types, cross-attention over the text encoder's states as they are."""
     from diffusers import UNet2DConditionModel
 
     torch.manual_seed(in_channels)
-    # four levels, attention at the coarsest only: stage II's 256² input attends over 32² positions
+    # four levels, attention at the coarsest only
     return UNet2DConditionModel(sample_size=16, in_channels=in_channels, out_channels=out_channels, layers_per_block=1,
                                 block_out_channels=(8, 8, 16, 16), down_block_types=("DownBlock2D",) * 3 + ("CrossAttnDownBlock2D",),
                                 up_block_types=("CrossAttnUpBlock2D",) + ("UpBlock2D",) * 3, cross_attention_dim=16,
                                 norm_num_groups=4, attention_head_dim=2, **kw)
+
+
+# DeepFloyd IF's UNets, as IF-I-*-v1.0 and IF-II-*-v1.0 configure theirs (and diffusers' own IF pipeline
+# tests, tests/pipelines/deepfloyd_if/__init__.py, build their dummies): ResNet down/upsampling blocks,
+# "simple" cross-attention blocks whose attention takes the text as added keys and values beside the
+# image's own, T5's states projected (encoder_hid_dim -> cross_attention_dim) and pooled into the time
+# embedding (addition_embed_type "text"), group norm over the text, scale-shift time conditioning.
+T5_WIDTH = 24  # the tiny T5's hidden size: IF's encoder_hid_dim (T5-XXL's 4096)
+IF_CROSS_WIDTH = 32  # the IF UNets' cross_attention_dim, not T5's; a multiple of 32 (the text's group norm's groups)
+IF_DOWN_BLOCKS = ("ResnetDownsampleBlock2D",) * 3 + ("SimpleCrossAttnDownBlock2D",)
+IF_MID_BLOCK = "UNetMidBlock2DSimpleCrossAttn"
+IF_UP_BLOCKS = ("SimpleCrossAttnUpBlock2D",) + ("ResnetUpsampleBlock2D",) * 3
+IF_OPTIONS = dict(encoder_hid_dim=T5_WIDTH, encoder_hid_dim_type="text_proj", cross_attention_dim=IF_CROSS_WIDTH,
+                  addition_embed_type="text", addition_embed_type_num_heads=2, cross_attention_norm="group_norm",
+                  resnet_time_scale_shift="scale_shift", act_fn="gelu")
+IF_STAGE2_OPTIONS = dict(class_embed_type="timestep", time_embedding_act_fn="gelu", mid_block_scale_factor=1.414)
+
+
+def if_unet(in_channels: int, out_channels: int, sample_size: int, **kw):
+    """An IF UNet (stage I: 3 channels in; stage II: 6, with ``IF_STAGE2_OPTIONS``): four levels,
+    attention at the coarsest and in the middle only, as stage II's 256² input attends over 32²
+    positions there."""
+    from diffusers import UNet2DConditionModel
+    from diffusers.models.attention_processor import AttnAddedKVProcessor
+
+    torch.manual_seed(in_channels)
+    u = UNet2DConditionModel(sample_size=sample_size, in_channels=in_channels, out_channels=out_channels,
+                             layers_per_block=1, block_out_channels=(8, 8, 16, 16), norm_num_groups=4, attention_head_dim=8,
+                             down_block_types=IF_DOWN_BLOCKS, mid_block_type=IF_MID_BLOCK, up_block_types=IF_UP_BLOCKS,
+                             **IF_OPTIONS, **kw)
+    # the added-KV processor (these blocks' own default is its scaled_dot_product_attention twin,
+    # AttnAddedKVProcessor2_0, which is what from_pretrained gives back: processors are not saved)
+    u.set_attn_processor(AttnAddedKVProcessor())
+    return u
 
 
 def t5_tokenizer(folder: Path):
@@ -58,7 +94,7 @@ def t5():
     from transformers import T5Config, T5EncoderModel
 
     torch.manual_seed(1)
-    return T5EncoderModel(T5Config(vocab_size=len(WORDS) + 8, d_model=16, d_ff=32, num_layers=1, num_heads=2, d_kv=8))
+    return T5EncoderModel(T5Config(vocab_size=len(WORDS) + 8, d_model=T5_WIDTH, d_ff=32, num_layers=1, num_heads=2, d_kv=8))
 
 
 def if_stage1(folder: Path) -> Path:
@@ -67,7 +103,7 @@ def if_stage1(folder: Path) -> Path:
     sched = DDPMScheduler(num_train_timesteps=1000, beta_schedule="squaredcos_cap_v2", variance_type="learned_range")
     folder = Path(folder)
     tok = t5_tokenizer(folder.parent / f"{folder.name}-spiece")
-    IFPipeline(tokenizer=tok, text_encoder=t5(), unet=unet(3, 6), scheduler=sched, safety_checker=None,
+    IFPipeline(tokenizer=tok, text_encoder=t5(), unet=if_unet(3, 6, 64), scheduler=sched, safety_checker=None,
                feature_extractor=None, watermarker=None, requires_safety_checker=False).save_pretrained(folder)
     _as_if_ships_it(folder / "tokenizer", folder.parent / f"{folder.name}-spiece" / "spiece.model")
     return folder
@@ -77,7 +113,7 @@ def if_stage2(folder: Path) -> Path:
     from diffusers import DDPMScheduler, IFSuperResolutionPipeline
 
     sched = DDPMScheduler(num_train_timesteps=1000, beta_schedule="squaredcos_cap_v2", variance_type="learned_range")
-    IFSuperResolutionPipeline(tokenizer=tokenizer(), text_encoder=t5(), unet=unet(6, 6, class_embed_type="timestep"),
+    IFSuperResolutionPipeline(tokenizer=tokenizer(), text_encoder=t5(), unet=if_unet(6, 6, 256, **IF_STAGE2_OPTIONS),
                               scheduler=sched, image_noising_scheduler=DDPMScheduler(), safety_checker=None,
                               feature_extractor=None, watermarker=None, requires_safety_checker=False).save_pretrained(folder)
     return Path(folder)

@@ -2,7 +2,7 @@
 
 The directional loss compares E(render) − E(source render), both from one camera, with
 E(prompt) − E(base prompt), raw embeddings subtracted and then normalised
-(``mideform.guidance.losses.delta_clip_loss``). Contrastive training on single images teaches where
+(``mideform.guidance.clip.losses.delta_clip_loss``). Contrastive training on single images teaches where
 each caption's images lie, not that the change between two images points along the change between
 their captions: ``benchmarks/direction_probe.py`` finds the shipped model's "a tall sphere"
 direction higher for a sphere flattened to ×0.6 than for one stretched to ×1.1.

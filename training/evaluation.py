@@ -12,7 +12,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from mideform.guidance.encoders.clip import ClipEncoder
+from mideform.guidance.clip.encoders.clip import ClipEncoder
 from mideform.render.cameras import REFERENCE_ELEV_BETA
 from training.batch import to_batch
 from training.captions import OBJECT_FAMILIES, generic_caption, split_combos

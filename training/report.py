@@ -10,7 +10,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from mideform.guidance.encoders.clip import ClipEncoder
+from mideform.guidance.clip.encoders.clip import ClipEncoder
 from training.evaluation import direction_eval, direction_scores, eval_sets as render_eval_sets, retrieval
 from training.families import MILD, MILD_SURFACE, ROUNDNESS
 from training.settings import command
@@ -199,7 +199,7 @@ def markdown(meta: dict) -> str:
 (of the last stage) and the scores: `bundled.json`.
 
 **Model.** An open_clip CLIP: ViT image tower ({mc['vision_cfg']}) with a convolutional
-stem ({mc.get('conv_stem')}, `mideform/guidance/encoders/stem.py`) in place of the patchify layer;
+stem ({mc.get('conv_stem')}, `mideform/guidance/clip/encoders/stem.py`) in place of the patchify layer;
 text transformer {mc['text_cfg']}; embedding {mc['embed_dim']}.
 
 **Data.** {d['shapes']} procedural shapes ({', '.join(d['families'])}; sizes {', '.join(d['sizes'])};

@@ -27,7 +27,7 @@ __all__ = ["TrainConfig", "ConfigError", "MODEL_CONFIG", "setting", "add_flags",
 MODEL_CONFIG = {
     "embed_dim": 128,
     "quick_gelu": False,
-    # stride-2 3×3 convolutions in place of the 16×16 patchify layer (mideform/guidance/encoders/stem.py):
+    # stride-2 3×3 convolutions in place of the 16×16 patchify layer (mideform/guidance/clip/encoders/stem.py):
     # with the plain patchify stem this ViT stayed at chance on this data within the budget
     "conv_stem": {"channels": [24, 48, 96, 192]},
     "vision_cfg": {"image_size": 128, "patch_size": 16, "width": 192, "layers": 4, "head_width": 64, "pool_type": "avg"},

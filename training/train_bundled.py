@@ -34,7 +34,7 @@ from tqdm import tqdm
 # the repository root, so that training's modules import when this file is run as a script
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mideform.guidance.encoders.clip import ClipEncoder  # noqa: E402
+from mideform.guidance.clip.encoders.clip import ClipEncoder  # noqa: E402
 from training.batch import draw_batch, encode_parts  # noqa: E402
 from training.captions import GENERIC, OBJECT_FAMILIES, split_combos, with_generic  # noqa: E402
 from training.datasets import change_set, pair_set, shape_set  # noqa: E402

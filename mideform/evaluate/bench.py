@@ -1,8 +1,8 @@
 """``mideform bench``: the mean time of each stage of an iteration, and peak memory.
 
-Runs the real loop (``Deformation.step``) on a procedural sphere with a ViT encoder (random
-weights by default: timing does not depend on them), skipping the first iteration (kernel
-compilation). With ``--compare-vc`` it also runs without view consistency and prints the ratio.
+Runs the real loop (``Deformation.step``) on a procedural sphere with the run's guidance (for
+CLIP's, a ViT encoder with random weights by default: timing does not depend on them), skipping
+the first iteration (kernel compilation). With ``--compare-vc`` it also runs without view consistency and prints the ratio.
 """
 from __future__ import annotations
 
@@ -10,19 +10,20 @@ import time
 
 import numpy as np
 
-from ..config import ConfigError, resolve_config
-from ..optimize.deformation import STAGES, encoder_precision
-from ..run.assemble import assemble
+from ..config import resolve_config
+from ..guidance.precision import guidance_precision
+from ..optimize.deformation import STAGES
+from ..run.assemble import assemble, prepare_guidance
 from ..optimize.views import vc_active
 from ..render.backend import VARIANTS, peak_memory_mib, resolve_device
 
 __all__ = ["run_bench", "time_iterations"]
 
 
-def time_iterations(V, F, cfg, encoder, iters: int, device: str = "cpu") -> dict:
+def time_iterations(V, F, cfg, prepared: dict, iters: int, device: str = "cpu") -> dict:
     """Mean seconds per stage over ``iters`` iterations after one warm-up: {stage: s, 'total': s,
-    'uploads': vertex uploads to the scene per iteration}."""
-    d = assemble(V, F, cfg, encoder, device=device)
+    'uploads': vertex uploads to the scene per iteration}. prepared : as ``assemble``'s."""
+    d = assemble(V, F, cfg, prepared, device=device)
     d.step(0)
     sums = dict.fromkeys(STAGES, 0.0)
     with_vc = []
@@ -48,8 +49,8 @@ def _print(label, times):
     print(f"\n{label}: {total:.3f} s per iteration")
     for k in STAGES:
         print(f"  {k:<12} {times[k]*1e3:9.1f} ms  {100*times[k]/total:5.1f} %")
-    core = times["render_fwd"] + times["render_bwd"] + times["encoder_fwd"] + times["encoder_bwd"]
-    print(f"  outside render + encoder: {100*(total-core)/total:.1f} %")
+    core = times["render_fwd"] + times["render_bwd"] + times["guidance_fwd"] + times["guidance_bwd"]
+    print(f"  outside render + guidance: {100*(total-core)/total:.1f} %")
     print(f"  vertex uploads to the scenes per iteration: {times['uploads']:.1f}")
     if times.get("with_vc"):
         print(f"  iterations that compute view consistency: {times['with_vc']:.3f} s each")
@@ -60,28 +61,24 @@ def run_bench(settings: dict, preset: str = "cpu", iters: int = 6, subdivisions:
     """Time ``iters`` iterations on the procedural ``shape`` (sphere: an icosphere) at ``subdivisions`` with ``settings`` (DeformConfig fields over
     the preset); with ``compare_vc`` also without view consistency. Prints and returns the times."""
     from ..geometry.shapes import make_shape
-    from ..guidance.encoders import load_encoder
 
     V, F = make_shape(shape, subdivisions)
     over = dict(dict(prompt="a cube", base_prompt="a sphere", encoder="random:ViT-B-32"), **settings)
     cfg = resolve_config(preset, **over)
-    if cfg.guidance != "clip":
-        raise ConfigError("bench times CLIP's guidance; score distillation's cost is benchmarks/sds_speed.py's "
-                          "(docs/performance.md)")
     device, why = resolve_device(cfg.device)
-    encoder = load_encoder(cfg.encoder)
+    prepared = prepare_guidance(cfg, device)
     print(f"device: {device} (Mitsuba {VARIANTS[device]}, torch {device}{'; ' + why if why else ''}); encoder "
-          f"precision {encoder_precision(cfg.precision, device)}")
-    print(f"mesh: {shape}({subdivisions}) {len(V)} vertices, {len(F)} faces; encoder {cfg.encoder}; "
+          f"precision {guidance_precision(cfg.precision, device)}")
+    print(f"mesh: {shape}({subdivisions}) {len(V)} vertices, {len(F)} faces; guidance {cfg.guidance}; "
           f"{cfg.views} views at {cfg.res}², spp {cfg.spp}, sppp {cfg.sppp}; "
           f"vc stride {cfg.vc_stride} on {cfg.vc_views or 'all'} views; {iters} iterations")
     results = {}
     if cfg.vc:
-        results["all losses"] = time_iterations(V, F, cfg, encoder, iters, device)
+        results["all losses"] = time_iterations(V, F, cfg, prepared, iters, device)
         _print("all losses", results["all losses"])
     if not cfg.vc or compare_vc:
         cfg_novc = resolve_config(preset, **dict(over, vc=False))
-        results["no view consistency"] = time_iterations(V, F, cfg_novc, encoder, iters, device)
+        results["no view consistency"] = time_iterations(V, F, cfg_novc, prepared, iters, device)
         _print("no view consistency", results["no view consistency"])
     if len(results) == 2:
         a, b = results["all losses"]["total"], results["no view consistency"]["total"]
@@ -90,5 +87,5 @@ def run_bench(settings: dict, preset: str = "cpu", iters: int = 6, subdivisions:
     print(f"peak memory (max RSS): {peak['rss']:.0f} MiB")
     if "cuda" in peak:
         print(f"peak CUDA memory (torch): {peak['cuda']:.0f} MiB")
-    results["device"] = {"device": device, "variant": VARIANTS[device], "encoder_precision": encoder_precision(cfg.precision, device)}
+    results["device"] = {"device": device, "variant": VARIANTS[device], "encoder_precision": guidance_precision(cfg.precision, device)}
     return results

@@ -126,22 +126,20 @@ def site_weights(V, F, seeds: list[np.ndarray], radius) -> list[tuple[np.ndarray
     return out
 
 
-def strength_field(sites, sigma, F, domain: str, s_max: float = 1.0, n_verts: int | None = None) -> np.ndarray:
-    """The strength of each vertex or face for the sites' weights (``site_weights``) and local strengths σ (k,).
+def strength_field(sites, sigma, F, domain, s_max: float = 1.0, n_verts: int | None = None) -> np.ndarray:
+    """The strength of each element of ``domain`` for the sites' weights (``site_weights``) and local strengths σ (k,).
 
-    s_v = s_max · Π_k (1 − (1 − σ_k) w_kv); a face takes the mean of its corners' strengths.
-    domain : "vertices" -> (n,), "faces" -> (m,) for F (m,3); n_verts : n (default: F's count).
+    s_v = s_max · Π_k (1 − (1 − σ_k) w_kv) per vertex, in the domain's form (``StrengthDomain``:
+    per face, the mean of its corners'). F : (m,3); n_verts : n (default: F's count).
     """
     F = np.asarray(F)
-    if domain not in ("vertices", "faces"):
-        raise ValueError(f"domain={domain!r}: choose 'vertices' or 'faces'")
     factor = np.ones(int(n_verts) if n_verts is not None else int(F.max()) + 1 if F.size else 0)
     for (idx, w), s in zip(sites, np.asarray(sigma, dtype=np.float64).reshape(-1)):
         factor[idx] *= 1.0 - (1.0 - s) * w
-    return s_max * (factor if domain == "vertices" else factor[F].mean(axis=1))
+    return s_max * domain.per_element(factor, F)
 
 
-def back_off(vertices_at: Callable, F, V_source, domain: str, s_max: float = 1.0, tol: float = 1 / 64,
+def back_off(vertices_at: Callable, F, V_source, domain, s_max: float = 1.0, tol: float = 1 / 64,
              as_written: Callable | None = None, F_check=None, coarse: int = 8, mirror=None,
              radius: float = RADIUS, growth=GROWTH, source_pairs=None, allow: bool = False) -> Backoff:
     """The result, moved back only where it adds self-intersections (module docstring).
@@ -153,7 +151,7 @@ def back_off(vertices_at: Callable, F, V_source, domain: str, s_max: float = 1.0
         result) or an array over ``domain`` ((m,) per face or (n,) per vertex).
     F : (m,3) int array, the faces, indexing V_source (distances and the strength field)
     V_source : (n,3) float array, the source (unit frame); returned itself at strength 0
-    domain : "faces" (Jacobians) or "vertices" (vertex offsets, or any line V₀ + s (V − V₀))
+    domain : the ``StrengthDomain`` of vertices_at's strengths (the parameterisation's own)
     s_max, tol, coarse : as ``backtrack``; tol is a fraction of ``s_max`` here too
     as_written : callable (n,3) -> (n',3), the mesh as its file will hold it (default: as is)
     F_check : (m,3) int array indexing as_written's output (default F): same faces, same order
@@ -168,8 +166,6 @@ def back_off(vertices_at: Callable, F, V_source, domain: str, s_max: float = 1.0
     Backoff
     """
     s_max, tol, coarse = check_search(s_max, tol, coarse)
-    if domain not in ("faces", "vertices"):
-        raise ValueError(f"domain={domain!r}: choose 'vertices' or 'faces'")
     if not (np.isfinite(radius) and radius > 0) or not growth:
         raise ValueError(f"radius={radius}, growth={growth}: need radius > 0 and at least one growth")
     F = np.ascontiguousarray(F, dtype=np.int64)
@@ -309,4 +305,4 @@ def _full_share(strength, F, domain, s_max) -> float:
         return 1.0 if float(strength) >= s_max else 0.0
     strength = np.asarray(strength)
     at_full = strength >= s_max * (1 - 1e-12)
-    return float((at_full[F].all(axis=1) if domain == "vertices" else at_full).mean())
+    return float(domain.full_faces(at_full, F).mean())

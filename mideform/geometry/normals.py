@@ -138,7 +138,7 @@ class NormalsSolver:
     ``vertices_from_rotations(R)`` the global step alone.
     """
 
-    def __init__(self, V, F, lam: float = 8.0, fixed=None, local_step: str = "minimiser"):
+    def __init__(self, V, F, lam: float = 8.0, fixed=None, local_step: str = "minimiser", G=None):
         V = np.asarray(V, dtype=np.float64)
         F = np.asarray(F, dtype=np.int64)
         if not (np.isfinite(lam) and lam >= 0):
@@ -150,7 +150,7 @@ class NormalsSolver:
         n = len(V)
         # L = Gᵀ M G: positive semi-definite by construction (a sum of per-face |f|·|∇u|²), zero rows
         # for vertices only zero-area faces touch; its off-diagonals are −½(cot α + cot β)
-        G = gradient_operator(V, F)
+        self.G = G = gradient_operator(V, F) if G is None else G  # (3m, n), given by a caller that has it
         L = (G.T @ sp.diags(np.tile(face_areas(V, F), 3)) @ G).tocsr()
         # the cells: each face's three directed edges go into the cells of its three corners, each once per cell
         face_edges = np.stack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=1)  # (m, 3 edges, 2)

@@ -63,7 +63,7 @@ class PoissonSolver:
     the backward pass reuses the factor. J = J₀ gives V₀ exactly.
     """
 
-    def __init__(self, V: np.ndarray, F: np.ndarray, fixed: np.ndarray | None = None, device=None):
+    def __init__(self, V: np.ndarray, F: np.ndarray, fixed: np.ndarray | None = None, device=None, G=None):
         V = np.asarray(V, dtype=np.float64)
         F = np.asarray(F, dtype=np.int64)
         self.V0 = V
@@ -72,7 +72,7 @@ class PoissonSolver:
         self.fixed = np.zeros(self.n_verts, bool) if fixed is None else np.asarray(fixed, bool).copy()
         if self.fixed.shape != (self.n_verts,):
             raise ValueError(f"fixed has shape {self.fixed.shape}; expected ({self.n_verts},)")
-        self.G = gradient_operator(V, F)
+        self.G = gradient_operator(V, F) if G is None else G  # G: (3m, n), given by a caller that has it
         self.areas = face_areas(V, F)
         GtM = (self.G.T @ sp.diags(np.tile(self.areas, 3))).tocsr()
         L = (GtM @ self.G).tocsr()

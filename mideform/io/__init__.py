@@ -3,8 +3,8 @@
 ``V`` is an (n,3) float64 array of positions, ``F`` an (m,3) int64 array of vertex indices. Bad
 user input raises ``MeshError`` with one line that says what is wrong and what to do; input files
 are only ever read, outputs are written atomically. One module per concept: ``mesh`` (loading),
-``obj_off`` and ``ply`` (the readers), ``gltf`` (glTF and GLB, read and written back into the
-input's own file), ``report`` (defects), ``writers``, ``obj_template`` (an OBJ written like its
+``obj_off`` and ``ply`` (the readers), ``gltf`` (glTF and GLB, read by ``gltf_read`` and written
+back into the input's own file by ``gltf_write``, both on what ``gltf_format`` defines), ``report`` (defects), ``writers``, ``obj_template`` (an OBJ written like its
 input) and ``errors``.
 """
 from .errors import MeshError

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import MeshError, _n
-from .gltf import (_COMPONENT, _COMPRESSION, _FAN, _GLB_BIN, _GLB_JSON, _GLB_MAGIC, _NORMALIZED_MAX, _NOT_TRIANGLES,
-                   _REEXPORT, _STRIP, _TRIANGLES, _WIDTH, GltfSource, _Block, _transform)
+from .errors import MeshError
+from .gltf_format import (COMPONENT, COMPRESSION, FAN, GLB_BIN, GLB_JSON, GLB_MAGIC, NORMALIZED_MAX, NOT_TRIANGLES,
+                          REEXPORT, STRIP, TRIANGLES, WIDTH, Block, GltfSource, transform)
 
 __all__ = ["read_gltf"]
 
@@ -30,7 +30,7 @@ def read_gltf(path: Path, data: bytes, label: str) -> GltfSource:
         raise
     except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:  # JSON not shaped like glTF
         what = f"{type(exc).__name__} {exc}"[:80]
-        raise MeshError(f"{label}: its glTF JSON is malformed ({what}): the file is damaged; {_REEXPORT}") from None
+        raise MeshError(f"{label}: its glTF JSON is malformed ({what}): the file is damaged; {REEXPORT}") from None
 
 
 def _read(path: Path, data: bytes, label: str) -> GltfSource:
@@ -48,7 +48,7 @@ class _Parts:
 
     def __init__(self, doc: dict, buffers: list, label: str):
         self.doc, self.buffers, self.label = doc, buffers, label
-        self.blocks: dict[tuple[int, int], _Block] = {}
+        self.blocks: dict[tuple[int, int], Block] = {}
         self.normals: dict = {}
         self.draws: list = []
         self.V: list = []
@@ -80,26 +80,26 @@ class _Parts:
         if prim.get("targets"):
             raise MeshError(f"{label}: {what} has morph targets: mideform deforms static meshes; apply or remove "
                             "the shape keys and re-export")
-        compressed = set(prim.get("extensions") or {}) & set(_COMPRESSION)
+        compressed = set(prim.get("extensions") or {}) & set(COMPRESSION)
         if compressed:
             raise _compressed(label, compressed)
-        mode = int(prim.get("mode", _TRIANGLES))
-        if mode in _NOT_TRIANGLES:
+        mode = int(prim.get("mode", TRIANGLES))
+        if mode in NOT_TRIANGLES:
             self.skipped.append((what, mode))
             return
-        if mode not in (_TRIANGLES, _STRIP, _FAN):
+        if mode not in (TRIANGLES, STRIP, FAN):
             raise MeshError(f"{label}: {what} has mode {mode}, not a glTF primitive mode: the file is damaged; "
-                            f"{_REEXPORT}")
+                            f"{REEXPORT}")
         attributes = prim.get("attributes", {})
         if attributes.get("POSITION") is None:
-            raise MeshError(f"{label}: {what} has no POSITION attribute: the file is damaged; {_REEXPORT}")
+            raise MeshError(f"{label}: {what} has no POSITION attribute: the file is damaged; {REEXPORT}")
         key = (node_index, int(attributes["POSITION"]))
         if key not in self.blocks:
             P = _accessor(doc, buffers, key[1], label, f"the POSITION of {what}")
             if P.shape[1] != 3:
-                raise MeshError(f"{label}: the POSITION of {what} is not VEC3: the file is damaged; {_REEXPORT}")
-            self.blocks[key] = _Block(node_index, key[1], self.n, len(P), world)
-            self.V.append(_transform(world, P.astype(np.float64)))
+                raise MeshError(f"{label}: the POSITION of {what} is not VEC3: the file is damaged; {REEXPORT}")
+            self.blocks[key] = Block(node_index, key[1], self.n, len(P), world)
+            self.V.append(transform(world, P.astype(np.float64)))
             self.n += len(P)
         block = self.blocks[key]
         normal = attributes.get("NORMAL")
@@ -107,7 +107,7 @@ class _Parts:
             N = _accessor(doc, buffers, int(normal), label, f"the NORMAL of {what}")
             if N.shape != (block.count, 3):
                 raise MeshError(f"{label}: the NORMAL of {what} has {N.shape[0]} VEC{N.shape[1]} values for "
-                                f"{block.count} positions: the file is damaged; {_REEXPORT}")
+                                f"{block.count} positions: the file is damaged; {REEXPORT}")
             self.normals[(node_index, int(normal))] = (list(self.blocks).index(key), N.astype(np.float64))
         T = _primitive_triangles(doc, buffers, prim, mode, block.count, what, label)
         if np.linalg.det(world[:3, :3]) < 0:  # a mirror turns the file's triangles inside out
@@ -118,7 +118,7 @@ class _Parts:
         """The gathered parts as one welded mesh, or the MeshError for a scene without triangles."""
         label = self.label
         if not self.F or not sum(len(f) for f in self.F):
-            drawn = sorted({_NOT_TRIANGLES[m] for _, m in self.skipped})
+            drawn = sorted({NOT_TRIANGLES[m] for _, m in self.skipped})
             if drawn:
                 raise MeshError(f"{label}: no triangles, its primitives draw {' and '.join(drawn)}: mideform "
                                 "needs a triangle mesh, not a point cloud")
@@ -126,7 +126,7 @@ class _Parts:
                 raise MeshError(f"{label}: its scene draws no mesh: is the mesh in the default scene?")
         if self.skipped:
             what, mode = self.skipped[0]
-            raise MeshError(f"{label}: {what} draws {_NOT_TRIANGLES[mode]} (mode {mode}), not triangles: "
+            raise MeshError(f"{label}: {what} draws {NOT_TRIANGLES[mode]} (mode {mode}), not triangles: "
                             "mideform deforms triangle meshes; remove it and re-export")
         V_split = np.concatenate(self.V)
         F_split = np.concatenate(self.F).astype(np.int64)
@@ -137,34 +137,34 @@ class _Parts:
 
 def _container(path: Path, data: bytes, label: str) -> tuple[dict, bytes | None]:
     """The JSON document and the BIN chunk (None for .gltf) of a GLB or glTF file."""
-    if path.suffix.lower() == ".gltf" and data[:4] != _GLB_MAGIC:
+    if path.suffix.lower() == ".gltf" and data[:4] != GLB_MAGIC:
         return _json(data, label), None
-    if data[:4] != _GLB_MAGIC:
+    if data[:4] != GLB_MAGIC:
         raise MeshError(f"{label}: not a GLB file (it does not start with 'glTF'): is it another format "
                         "renamed to .glb?")
     if len(data) < 20:
         raise MeshError(f"{label}: only {len(data)} bytes, less than a GLB header: the file is truncated; "
-                        f"{_REEXPORT}")
+                        f"{REEXPORT}")
     version, length = struct.unpack_from("<II", data, 4)
     if version != 2:
         raise MeshError(f"{label}: GLB version {version}: mideform reads glTF 2.0; re-export it as glTF 2.0")
     if length != len(data):
         raise MeshError(f"{label}: its GLB header says {length} bytes but the file has {len(data)}: the file "
-                        f"is truncated or damaged; {_REEXPORT}")
+                        f"is truncated or damaged; {REEXPORT}")
     chunks, offset = [], 12
     while offset < length:
         if offset + 8 > length:
             raise MeshError(f"{label}: a GLB chunk header is cut off at byte {offset}: the file is damaged; "
-                            f"{_REEXPORT}")
+                            f"{REEXPORT}")
         size, kind = struct.unpack_from("<II", data, offset)
         if offset + 8 + size > length:
             raise MeshError(f"{label}: a GLB chunk of {size} bytes at byte {offset} runs past the end of the "
-                            f"file: the file is truncated or damaged; {_REEXPORT}")
+                            f"file: the file is truncated or damaged; {REEXPORT}")
         chunks.append((kind, data[offset + 8 : offset + 8 + size]))
         offset += 8 + size
-    if not chunks or chunks[0][0] != _GLB_JSON:
-        raise MeshError(f"{label}: its first GLB chunk is not JSON: the file is damaged; {_REEXPORT}")
-    bin_chunk = chunks[1][1] if len(chunks) > 1 and chunks[1][0] == _GLB_BIN else None
+    if not chunks or chunks[0][0] != GLB_JSON:
+        raise MeshError(f"{label}: its first GLB chunk is not JSON: the file is damaged; {REEXPORT}")
+    bin_chunk = chunks[1][1] if len(chunks) > 1 and chunks[1][0] == GLB_BIN else None
     return _json(chunks[0][1], label), bin_chunk
 
 
@@ -175,7 +175,7 @@ def _json(data: bytes, label: str) -> dict:
         raise MeshError(f"{label}: its JSON is not UTF-8 text: is it another format renamed?") from None
     except json.JSONDecodeError as exc:
         raise MeshError(f"{label}: its JSON is broken (line {exc.lineno} column {exc.colno}: {exc.msg}): the "
-                        f"file is damaged; {_REEXPORT}") from None
+                        f"file is damaged; {REEXPORT}") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("asset"), dict):
         raise MeshError(f"{label}: its JSON has no glTF 'asset': is it really a glTF file?")
     return doc
@@ -187,13 +187,13 @@ def _check_document(doc: dict, label: str) -> None:
         raise MeshError(f"{label}: glTF version {version or '(none)'}: mideform reads glTF 2.0; re-export it "
                         "as glTF 2.0")
     used = set(doc.get("extensionsUsed") or []) | set(doc.get("extensionsRequired") or [])
-    if used & set(_COMPRESSION):
-        raise _compressed(label, used & set(_COMPRESSION))
+    if used & set(COMPRESSION):
+        raise _compressed(label, used & set(COMPRESSION))
 
 
 def _compressed(label: str, names: set) -> MeshError:
     name = sorted(names)[0]
-    return MeshError(f"{label}: its meshes are {_COMPRESSION[name]}-compressed ({name}), which mideform does "
+    return MeshError(f"{label}: its meshes are {COMPRESSION[name]}-compressed ({name}), which mideform does "
                      "not read: re-export it without mesh compression")
 
 
@@ -205,14 +205,14 @@ def _buffers(doc: dict, bin_chunk: bytes | None, path: Path, label: str) -> list
         if uri is None:
             if i != 0 or bin_chunk is None:
                 raise MeshError(f"{label}: buffer {i} has no uri and the file has no GLB BIN chunk for it: the "
-                                f"file is damaged; {_REEXPORT}")
+                                f"file is damaged; {REEXPORT}")
             data, what, slack = bin_chunk, "the GLB BIN chunk", 3  # padded to 4 bytes
         elif uri.startswith("data:"):
             try:
                 data = base64.b64decode(uri.split(",", 1)[1], validate=True)
             except (IndexError, binascii.Error):
                 raise MeshError(f"{label}: buffer {i}'s data: URI is not base64 data: the file is damaged; "
-                                f"{_REEXPORT}") from None
+                                f"{REEXPORT}") from None
             what, slack = f"buffer {i}'s data: URI", 0
         else:
             file = path.parent / urllib.parse.unquote(uri)
@@ -227,7 +227,7 @@ def _buffers(doc: dict, bin_chunk: bytes | None, path: Path, label: str) -> list
             what, slack = f"its buffer file {uri!r}", 0
         if not length <= len(data) <= length + slack:
             raise MeshError(f"{label}: {what} has {len(data)} bytes but buffer {i} says {length}: it is "
-                            f"truncated or the wrong file; {_REEXPORT}")
+                            f"truncated or the wrong file; {REEXPORT}")
         out.append(bytes(data[:length]))
     return out
 
@@ -237,7 +237,7 @@ def _item(doc: dict, kind: str, index, label: str) -> dict:
     if not isinstance(index, int) or not 0 <= index < len(items):
         singular = {"meshes": "mesh", "accessors": "accessor", "bufferViews": "bufferView"}.get(kind, kind[:-1])
         raise MeshError(f"{label}: it refers to {singular} {index} but has {len(items)}: the file is damaged; "
-                        f"{_REEXPORT}")
+                        f"{REEXPORT}")
     return items[index]
 
 
@@ -261,7 +261,7 @@ def _scene_nodes(doc: dict, label: str) -> list[tuple[int, np.ndarray]]:
         node = _item(doc, "nodes", i, label)
         if i in seen:
             raise MeshError(f"{label}: node {i} is reached twice in the scene (a cycle, or two parents): the "
-                            f"file is damaged; {_REEXPORT}")
+                            f"file is damaged; {REEXPORT}")
         seen.add(i)
         world = parent @ _local_transform(node, i, label)
         out.append((i, world))
@@ -275,7 +275,7 @@ def _local_transform(node: dict, i: int, label: str) -> np.ndarray:
         M = np.array(node["matrix"], dtype=np.float64)
         if M.shape != (16,):
             raise MeshError(f"{label}: node {i}'s matrix has {M.size} numbers, not 16: the file is damaged; "
-                            f"{_REEXPORT}")
+                            f"{REEXPORT}")
         M = M.reshape(4, 4).T
     else:
         t = np.array(node.get("translation", [0, 0, 0]), dtype=np.float64)
@@ -289,7 +289,7 @@ def _local_transform(node: dict, i: int, label: str) -> np.ndarray:
         M[:3, :3] = R * s  # R @ diag(s)
         M[:3, 3] = t
     if not np.isfinite(M).all():
-        raise MeshError(f"{label}: node {i}'s transform has NaN or Inf: the file is damaged; {_REEXPORT}")
+        raise MeshError(f"{label}: node {i}'s transform has NaN or Inf: the file is damaged; {REEXPORT}")
     return M
 
 
@@ -303,12 +303,12 @@ def _check_transform(world: np.ndarray, where: str, label: str) -> None:
 def _accessor(doc: dict, buffers: list, index, label: str, what: str) -> np.ndarray:
     """Accessor ``index`` as a (count, width) array: float64 where normalised, else its own type."""
     acc = _item(doc, "accessors", index, label)
-    count, width = int(acc["count"]), _WIDTH.get(acc.get("type"))
+    count, width = int(acc["count"]), WIDTH.get(acc.get("type"))
     component = acc.get("componentType")
-    if width is None or component not in _COMPONENT or count < 0:
+    if width is None or component not in COMPONENT or count < 0:
         raise MeshError(f"{label}: accessor {index} ({what}) has no valid type, componentType or count: the "
-                        f"file is damaged; {_REEXPORT}")
-    dtype = np.dtype(_COMPONENT[component])
+                        f"file is damaged; {REEXPORT}")
+    dtype = np.dtype(COMPONENT[component])
     if "bufferView" in acc:
         out = _view_rows(doc, buffers, acc["bufferView"], int(acc.get("byteOffset", 0)), count, width, dtype,
                          label, f"accessor {index} ({what})")
@@ -320,18 +320,18 @@ def _accessor(doc: dict, buffers: list, index, label: str, what: str) -> np.ndar
         ind = sparse["indices"]
         if ind.get("componentType") not in (5121, 5123, 5125):
             raise MeshError(f"{label}: accessor {index}'s sparse indices are not unsigned integers: the file is "
-                            f"damaged; {_REEXPORT}")
+                            f"damaged; {REEXPORT}")
         rows = _view_rows(doc, buffers, ind["bufferView"], int(ind.get("byteOffset", 0)), n, 1,
-                          np.dtype(_COMPONENT[ind["componentType"]]), label, f"accessor {index}'s sparse indices")
+                          np.dtype(COMPONENT[ind["componentType"]]), label, f"accessor {index}'s sparse indices")
         values = _view_rows(doc, buffers, sparse["values"]["bufferView"], int(sparse["values"].get("byteOffset", 0)),
                             n, width, dtype, label, f"accessor {index}'s sparse values")
         rows = rows[:, 0].astype(np.int64)
         if len(rows) and rows.max() >= count:
             raise MeshError(f"{label}: accessor {index}'s sparse indices run past its {count} elements: the file "
-                            f"is damaged; {_REEXPORT}")
+                            f"is damaged; {REEXPORT}")
         out[rows] = values
-    if acc.get("normalized") and component in _NORMALIZED_MAX:
-        out = np.maximum(out / _NORMALIZED_MAX[component], -1.0)
+    if acc.get("normalized") and component in NORMALIZED_MAX:
+        out = np.maximum(out / NORMALIZED_MAX[component], -1.0)
     return out
 
 
@@ -341,17 +341,17 @@ def _view_rows(doc, buffers, view_index, offset, count, width, dtype, label, wha
     b = view["buffer"]
     if not isinstance(b, int) or not 0 <= b < len(buffers):
         raise MeshError(f"{label}: bufferView {view_index} refers to buffer {b} but the file has {len(buffers)}: "
-                        f"the file is damaged; {_REEXPORT}")
+                        f"the file is damaged; {REEXPORT}")
     start, length = int(view.get("byteOffset", 0)), int(view["byteLength"])
     if start < 0 or start + length > len(buffers[b]):
         raise MeshError(f"{label}: bufferView {view_index} runs past the end of buffer {b} ({start} + {length} > "
-                        f"{len(buffers[b])} bytes): the file is damaged; {_REEXPORT}")
+                        f"{len(buffers[b])} bytes): the file is damaged; {REEXPORT}")
     element = dtype.itemsize * width
     stride = int(view.get("byteStride") or element)
     end = offset + (stride * (count - 1) + element if count else 0)
     if offset < 0 or stride < element or end > length:
         raise MeshError(f"{label}: {what} runs past the end of its bufferView {view_index}: the file is damaged; "
-                        f"{_REEXPORT}")
+                        f"{REEXPORT}")
     return np.ndarray((count, width), dtype, buffer=buffers[b], offset=start + offset,
                       strides=(stride, dtype.itemsize)).copy()
 
@@ -363,23 +363,23 @@ def _primitive_triangles(doc, buffers, prim, mode, n_verts, what, label) -> np.n
         acc = _item(doc, "accessors", prim["indices"], label)
         if acc.get("componentType") not in (5121, 5123, 5125) or acc.get("type") != "SCALAR":
             raise MeshError(f"{label}: the indices of {what} are not unsigned integer scalars: the file is "
-                            f"damaged; {_REEXPORT}")
+                            f"damaged; {REEXPORT}")
         idx = _accessor(doc, buffers, prim["indices"], label, f"the indices of {what}")[:, 0].astype(np.int64)
     else:
         idx = np.arange(n_verts, dtype=np.int64)
     bad = int((idx >= n_verts).sum())
     if bad:
-        raise MeshError(f"{label}: {_n(bad, 'index', 'indices')} of {what} out of range [0, {n_verts}): fix the "
-                        "file's indices")
-    if mode == _TRIANGLES:
+        raise MeshError(f"{label}: {bad} {'index' if bad == 1 else 'indices'} of {what} out of range [0, {n_verts}): "
+                        "fix the file's indices")
+    if mode == TRIANGLES:
         if len(idx) % 3:
             raise MeshError(f"{label}: {what} has {len(idx)} indices, not a whole number of triangles: the file "
-                            f"is damaged; {_REEXPORT}")
+                            f"is damaged; {REEXPORT}")
         return idx.reshape(-1, 3)
     if len(idx) < 3:
         return np.zeros((0, 3), dtype=np.int64)
     i = np.arange(len(idx) - 2)
-    if mode == _STRIP:  # p_i = (v_i, v_{i+1+i%2}, v_{i+2-i%2})
+    if mode == STRIP:  # p_i = (v_i, v_{i+1+i%2}, v_{i+2-i%2})
         T = np.stack([idx[i], idx[i + 1 + i % 2], idx[i + 2 - i % 2]], axis=1)
     else:  # fan: p_i = (v_{i+1}, v_{i+2}, v_0)
         T = np.stack([idx[i + 1], idx[i + 2], np.full(len(i), idx[0])], axis=1)

@@ -13,7 +13,7 @@ import numpy as np
 
 from .atomic import atomic_write_bytes
 from .errors import MeshError
-from .gltf import _FLOAT, _GLB_BIN, _GLB_JSON, _GLB_MAGIC, GltfSource, _Block, _transform
+from .gltf_format import FLOAT, GLB_BIN, GLB_JSON, GLB_MAGIC, Block, GltfSource, transform
 
 __all__ = ["write_gltf_like", "gltf_written"]
 
@@ -41,7 +41,7 @@ def write_gltf_like(path, source: GltfSource, V_file) -> None:
     out = _Output(source)
     positions = {}  # (node, input POSITION accessor) -> accessor in the output
     for b in source.blocks:
-        local = _transform(np.linalg.inv(b.world), P[b.start : b.start + b.count]).astype("<f4")
+        local = transform(np.linalg.inv(b.world), P[b.start : b.start + b.count]).astype("<f4")
         positions[(b.node, b.accessor)] = out.vec3(b.accessor, "POSITION", local)
     sums = _normal_sums(P, source.F_split)
     normals = {key: out.vec3(key[1], "NORMAL", _new_normals(source.blocks[i], N, sums, source.split_to_file))
@@ -71,8 +71,8 @@ def gltf_written(source: GltfSource, V_file) -> np.ndarray:
     back = np.empty_like(P)
     for b in source.blocks:
         rows = slice(b.start, b.start + b.count)
-        local = _transform(np.linalg.inv(b.world), P[rows]).astype("<f4").astype(np.float64)
-        back[rows] = _transform(b.world, local)
+        local = transform(np.linalg.inv(b.world), P[rows]).astype("<f4").astype(np.float64)
+        back[rows] = transform(b.world, local)
     first = np.full(len(source.V), -1, dtype=np.int64)
     order = np.arange(len(P))[::-1]
     first[source.split_to_file[order]] = order  # the last write wins: the first copy in the file
@@ -88,7 +88,7 @@ def _normal_sums(P: np.ndarray, F: np.ndarray) -> np.ndarray:
     return S
 
 
-def _new_normals(block: _Block, N_old: np.ndarray, sums: np.ndarray, split_to_file: np.ndarray) -> np.ndarray:
+def _new_normals(block: Block, N_old: np.ndarray, sums: np.ndarray, split_to_file: np.ndarray) -> np.ndarray:
     """(count,3) float32 unit normals of a block's vertices, in its node's frame.
 
     The split copies of one position that had one normal in the file share the sum of their faces'
@@ -102,7 +102,7 @@ def _new_normals(block: _Block, N_old: np.ndarray, sums: np.ndarray, split_to_fi
     G = np.zeros((int(group.max()) + 1 if len(group) else 0, 3))
     np.add.at(G, group, sums[rows])
     W, A = G[group], block.world[:3, :3]
-    local = W[:, 0:1] * A[0] + W[:, 1:2] * A[1] + W[:, 2:3] * A[2]  # (Aᵀ n)ᵀ = nᵀ A, element-wise as _transform
+    local = W[:, 0:1] * A[0] + W[:, 1:2] * A[1] + W[:, 2:3] * A[2]  # (Aᵀ n)ᵀ = nᵀ A, element-wise as transform
     length = np.linalg.norm(local, axis=1, keepdims=True)
     old_length = np.linalg.norm(N_old, axis=1, keepdims=True)
     old = N_old / np.where(old_length > 0, old_length, 1.0)
@@ -138,7 +138,7 @@ class _Output:
         """Write (n,3) float32 ``values`` for input accessor ``old`` (its ``name`` attribute); returns the
         accessor index now holding them: ``old`` itself the first time where only ``name`` attributes of the
         drawn meshes use it, else a new accessor."""
-        acc = {"componentType": _FLOAT, "count": int(len(values)), "type": "VEC3"}
+        acc = {"componentType": FLOAT, "count": int(len(values)), "type": "VEC3"}
         if name == "POSITION" and len(values):
             acc["min"], acc["max"] = values.min(axis=0).tolist(), values.max(axis=0).tolist()
         given = self.source.document["accessors"][old]
@@ -163,7 +163,7 @@ class _Output:
         """Whether ``values`` can go over the input's data of accessor ``given``: float VEC3, not sparse, in a
         tightly packed buffer view that nothing else uses."""
         v = self.source.document["bufferViews"][view]
-        return (given.get("componentType") == _FLOAT and given.get("type") == "VEC3" and "sparse" not in given
+        return (given.get("componentType") == FLOAT and given.get("type") == "VEC3" and "sparse" not in given
                 and v.get("byteStride") in (None, 12) and self.view_uses.get(view) == 1)
 
     def _append(self, values: np.ndarray) -> int:
@@ -199,8 +199,8 @@ class _Output:
         body = text.encode("utf-8")
         body += b" " * (-len(body) % 4)
         data = bytes(self.buffers[0]) + b"\0" * (-len(self.buffers[0]) % 4)
-        chunks = struct.pack("<II", len(body), _GLB_JSON) + body + struct.pack("<II", len(data), _GLB_BIN) + data
-        atomic_write_bytes(path, _GLB_MAGIC + struct.pack("<II", 2, 12 + len(chunks)) + chunks)
+        chunks = struct.pack("<II", len(body), GLB_JSON) + body + struct.pack("<II", len(data), GLB_BIN) + data
+        atomic_write_bytes(path, GLB_MAGIC + struct.pack("<II", 2, 12 + len(chunks)) + chunks)
 
 
 def _count_views(node, counts: dict) -> None:

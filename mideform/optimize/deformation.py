@@ -8,8 +8,7 @@ several passes per iteration, ``passes``: each its own render of the same views 
 parameters, then a backward pass and an Adam step each, the gradients adding up as Geometry in
 Style's loop adds them). ``Deformation.step(t)`` does one
 iteration with the views ``iteration_views(config, t, extent, source_extent)``: the guidance's
-terms and the parameterisation's identity regulariser, weighted and summed in ``LOSS_NAMES``'
-order; the chain rule from the loss to the parameter is one ``loss.backward()``, through
+terms and the parameterisation's identity regulariser, weighted and summed; the chain rule from the loss to the parameter is one ``loss.backward()``, through
 ``render_views``' Mitsuba adjoint and the solve's prefactored backward.
 """
 from __future__ import annotations
@@ -22,13 +21,13 @@ import numpy as np
 import torch
 
 from ..config import DeformConfig
-from ..guidance.guidance import Clock, Seen
-from ..guidance.losses import LOSS_NAMES, identity_loss, loss_weights
+from ..guidance.guidance import Clock, RenderedViews
 from ..render.cameras import framed
+from .losses import identity_loss, loss_weights
 from .schedule import step_size
 from .views import Views, iteration_views
 
-__all__ = ["Deformation", "StepResult", "STAGES", "encoder_precision", "cpu_has_bf16"]
+__all__ = ["Deformation", "StepResult", "STAGES"]
 
 
 def _half_size(V: torch.Tensor) -> float:
@@ -36,32 +35,9 @@ def _half_size(V: torch.Tensor) -> float:
     return float((V.max(0).values - V.min(0).values).max()) / 2.0
 
 
-STAGES = ("poisson", "render_fwd", "render_bwd", "encoder_fwd", "encoder_bwd", "vc_features", "optimizer", "other")
-
-
-def cpu_has_bf16(cpuinfo: str = "/proc/cpuinfo") -> bool:
-    """Whether this CPU computes bfloat16 natively (AVX-512 BF16 or AMX), from the kernel's CPU flags.
-
-    torch says so only through private functions (``torch.cpu._is_avx512_bf16_supported``); the
-    flags in /proc/cpuinfo are the kernel's public word. Elsewhere (no such file): False, so fp32.
-    """
-    try:
-        with open(cpuinfo) as f:
-            flags = {w for line in f if line.startswith("flags") for w in line.split(":", 1)[1].split()}
-    except OSError:
-        return False
-    return bool(flags & {"avx512_bf16", "amx_bf16"})
-
-
-def encoder_precision(requested: str, device: str) -> str:
-    """The encoder arithmetic for ``--precision requested`` on ``device``: auto is fp16 on CUDA
-    (the reference runs CLIP in half precision there), bf16 on a CPU with native bfloat16
-    (``cpu_has_bf16``; about twice as fast as fp32 there), else fp32."""
-    if requested != "auto":
-        return requested
-    if device == "cuda":
-        return "fp16"
-    return "bf16" if cpu_has_bf16() else "fp32"
+# the stages a step's seconds are charged to: the solve (the parameterisation's vertices, forward and
+# backward), Mitsuba's render and its adjoint, the guidance's forward and backward, Adam, the rest
+STAGES = ("solve", "render_fwd", "render_bwd", "guidance_fwd", "guidance_bwd", "optimizer", "other")
 
 
 @dataclass
@@ -85,38 +61,40 @@ class Deformation:
 
     Parameters
     ----------
-    param : the parameterisation (``optimize.parameterization``): ``parameter``, ``vertices()``,
+    parameterization : the parameterisation (``parameterization.parameterization``): ``parameter``, ``vertices()``,
         ``jacobians(V)``, ``V0``, ``constraints``.
     imaging : ``render.formation.ImageFormation`` of the deformed mesh (its positions change).
     source_imaging : ``ImageFormation`` holding the source as the cameras see it (``framed``),
         put in once by the run.
-    guidance : a ``guidance.Guidance`` (``ClipGuidance``), on the same device.
+    guidance : a ``guidance.Guidance``, on the same device.
     config : DeformConfig (lr, lr_decay, iters, recentre, the loss weights, the views' settings).
     device : "cpu" or "cuda", where every tensor of a step lives and Mitsuba renders.
     precision : the encoder's arithmetic, as recorded in summary.json.
     """
 
-    def __init__(self, param, imaging, source_imaging, guidance, config: DeformConfig, device: str = "cpu",
+    def __init__(self, parameterization, imaging, source_imaging, guidance, config: DeformConfig, device: str = "cpu",
                  precision: str = "fp32"):
         self.cfg = config
         self.device_name, self.device, self.precision = device, torch.device(device), precision
-        self.param, self.imaging, self.source_imaging, self.guidance = param, imaging, source_imaging, guidance
-        self.V0 = param.V0
+        self.parameterization, self.imaging, self.source_imaging, self.guidance = parameterization, imaging, source_imaging, guidance
+        self.V0 = parameterization.V0
         self.source_extent = _half_size(self.V0)
         self.renderer = imaging.renderer  # the deformed mesh's scene (visibility, previews)
         self._V0_seen = self._framed(self.V0)
-        self.optimizer = torch.optim.Adam([param.parameter], lr=config.lr)
+        self.optimizer = torch.optim.Adam([parameterization.parameter], lr=config.lr)
         self.lr = config.lr
         self.rollbacks = 0
         self._render_times = {}  # render_views' own measurement of its backward pass
 
     @property
     def similarities(self) -> torch.Tensor:
-        return self.guidance.similarities
+        """(k,) the guidance's last similarity per target, or (0,) for a guidance that has none."""
+        found = getattr(self.guidance, "similarities", None)
+        return torch.zeros(0, device=self.device) if found is None else found
 
     def vertices(self) -> torch.Tensor:
         """Current vertices (n,3), differentiable in the parameter."""
-        return self.param.vertices()
+        return self.parameterization.vertices()
 
     def _framed(self, V: torch.Tensor) -> torch.Tensor:
         return framed(V, self.cfg.recentre)
@@ -128,26 +106,26 @@ class Deformation:
     # --- one iteration ---------------------------------------------------------------------------
     def losses(self, V: torch.Tensor, views: Views, clock: Clock, J: torch.Tensor | None = None,
                pass_index: int = 0) -> dict[str, torch.Tensor]:
-        """The loss terms of vertices V (n,3) seen from ``views``: {name: scalar tensor}, in
-        ``LOSS_NAMES``' order: the guidance's terms and the identity regulariser.
+        """The loss terms of vertices V (n,3) seen from ``views``: {name: scalar tensor}, the
+        guidance's terms, then the identity regulariser.
 
-        Down the stages: the parameterisation's Jacobians, the views (and the source's, when the
-        guidance compares with them; which vertices the view-consistency views see), the
+        Down the stages: the parameterisation's Jacobians, the views (with the source's, and which
+        vertices the view-consistency views see, for a guidance that asks for them), the
         guidance's terms, then the identity regulariser on those Jacobians (J: given where they
         were taken before a step, for a later pass; pass_index: which pass, from 0)."""
         V = self._framed(V)
-        J = self.param.jacobians(V) if J is None else J
+        J = self.parameterization.jacobians(V) if J is None else J
+        g = self.guidance
         with clock("render_fwd"):
-            images = self.imaging.images(V, views.cameras, views.backgrounds, views.seeds, self._render_times,
-                                         views.silhouette_weights)
-            sources = self._source_images(views) if self.guidance.uses_source else None
-        with clock("vc_features"):
-            Vd = V.detach()
-            visibility = tuple(self.renderer.visibility(Vd, views.cameras[i]) for i in views.vc_views)
-        seen = Seen(self.imaging.encoder_input(images), views, sources, visibility, pass_index)
-        terms = self.guidance.terms(seen, clock)
+            renders = self.imaging.images(V, views.cameras, views.backgrounds, views.seeds, self._render_times,
+                                          views.silhouette_weights)
+            sources = self._source_images(views) if getattr(g, "uses_source", False) else None
+            visibility = (tuple(self.renderer.visibility(V.detach(), views.cameras[i]) for i in views.vc_views)
+                          if getattr(g, "uses_visibility", False) else ())
+        rendered = RenderedViews(self.imaging.encoder_input(renders), views, sources, visibility, pass_index)
+        terms = g.terms(rendered, clock)
         terms["identity"] = identity_loss(J)
-        return {k: terms[k] for k in LOSS_NAMES if k in terms} | {k: v for k, v in terms.items() if k not in LOSS_NAMES}
+        return terms
 
     @torch.no_grad()
     def _source_images(self, views: Views) -> torch.Tensor:
@@ -161,7 +139,7 @@ class Deformation:
         for group in self.optimizer.param_groups:
             group["lr"] = self.lr_at(t)
         clock = Clock()
-        with clock("poisson"):
+        with clock("solve"):
             V = self.vertices()
         Vd = V.detach()
         with clock("other"):
@@ -173,9 +151,9 @@ class Deformation:
         # positions its scene holds, so each render is backpropagated once, while it is the scene's.
         more = []
         for _ in range(1, passes):
-            with clock("poisson"):
+            with clock("solve"):
                 V_k = self.vertices()
-                J_k = self.param.jacobians(V_k)
+                J_k = self.parameterization.jacobians(V_k)
             more.append((V_k, J_k.clone() if J_k.is_leaf else J_k))  # the leaf's values now, not after a step
         with clock("other"):
             weights = loss_weights(self.cfg)
@@ -189,8 +167,8 @@ class Deformation:
         if not np.isfinite(values["total"]):
             return self._reject(t, values, clock, "loss")
         self._backward(V, total, clock)
-        param = self.param.parameter
-        saved = (param.detach().clone(), copy.deepcopy(self.optimizer.state_dict()))
+        parameter = self.parameterization.parameter
+        saved = (parameter.detach().clone(), copy.deepcopy(self.optimizer.state_dict()))
         with clock("optimizer"):
             self.optimizer.step()
         for k, (V_k, J_k) in enumerate(more, start=1):  # fresh noise each, a step each: g₁, then g₁ + g₂
@@ -200,18 +178,18 @@ class Deformation:
             self._backward(V_k, total_k, clock, zero=False)
             with clock("optimizer"):
                 self.optimizer.step()
-        with clock("poisson"), torch.no_grad():  # one read: is the gradient, the parameter, the mesh finite
-            grad_ok, param_ok, mesh_ok = torch.stack([torch.isfinite(param.grad).all(), torch.isfinite(param).all(),
+        with clock("solve"), torch.no_grad():  # one read: is the gradient, the parameter, the mesh finite
+            grad_ok, param_ok, mesh_ok = torch.stack([torch.isfinite(parameter.grad).all(), torch.isfinite(parameter).all(),
                                                       torch.isfinite(self.vertices()).all()]).tolist()
         if not (grad_ok and param_ok and mesh_ok):
             with torch.no_grad():
-                param.copy_(saved[0])
+                parameter.copy_(saved[0])
             self.optimizer.load_state_dict(saved[1])
             return self._reject(t, values, clock, "gradient" if not grad_ok else "parameters", Vd)
         return StepResult(t, values, dict(clock.times), False, self.lr_at(t), Vd, similarities, saved[0])
 
     def _backward(self, V: torch.Tensor, total: torch.Tensor, clock: Clock, zero: bool = True) -> None:
-        """One backward pass: the encoder, Mitsuba's adjoint per view, then the solve. V's gradient
+        """One backward pass: the guidance, Mitsuba's adjoint per view, then the solve. V's gradient
         is complete between the last two, which splits the time into stages. zero : clear the
         gradients first (not between a render's passes, as in Geometry in Style's loop)."""
         if zero:
@@ -223,9 +201,9 @@ class Deformation:
         end = time.perf_counter()
         t_V = at_V[0] if at_V else end
         render_bwd = self._render_times.get("render_bwd", 0.0)
-        clock.charge("encoder_bwd", t_V - start - render_bwd)
+        clock.charge("guidance_bwd", t_V - start - render_bwd)
         clock.charge("render_bwd", render_bwd)
-        clock.charge("poisson", end - t_V)
+        clock.charge("solve", end - t_V)
 
     def _reject(self, t, values, clock, what, V=None) -> StepResult:
         """A non-finite step: nothing is applied, the step size is halved."""
@@ -236,12 +214,12 @@ class Deformation:
 
     # --- state for checkpoints ---------------------------------------------------------------------
     def state_dict(self) -> dict:
-        return {"param": self.param.parameter.detach().clone(), "optimizer": self.optimizer.state_dict(),
+        return {"parameter": self.parameterization.parameter.detach().clone(), "optimizer": self.optimizer.state_dict(),
                 "lr": self.lr, "rollbacks": self.rollbacks}
 
     def load_state_dict(self, state: dict) -> None:
         with torch.no_grad():
-            self.param.parameter.copy_(state["param"])
+            self.parameterization.parameter.copy_(state["parameter"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.lr = float(state["lr"])
         self.rollbacks = int(state["rollbacks"])

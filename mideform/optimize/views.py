@@ -62,10 +62,9 @@ def iteration_views(cfg: DeformConfig, t: int, extent: float, source_extent: flo
 
     Framed cameras frame the mesh as it is now; the source, which the directional loss compares it
     with, is framed to its own size (``source_cameras``: the same views scaled by source_extent /
-    extent), as the bundled encoder's training pairs are, each shape normalised. Seen through the
-    current mesh's cameras instead, a grown mesh's source looks smaller, an image change no training
-    pair has, which the shipped model scored on some text changes (a chair grown ×1.2: 0.116 on
-    "a twisted chair"'s, three times a 30° twist). The reference's cameras stay shared, as there."""
+    extent), as the bundled encoder's training pairs are, each shape normalised: through the current
+    mesh's cameras, a grown mesh's source would look smaller, an image change no training pair has.
+    The reference's cameras stay shared, as there."""
     rng = np.random.default_rng([cfg.seed, t])
     cams = sample_cameras(rng, cfg.views, extent=extent, framed=cfg.cameras == "framed",
                           dist_range=(2.5, cfg.dist_max), fov_range=(cfg.fov_min, cfg.fov_max),

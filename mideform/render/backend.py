@@ -15,7 +15,6 @@ import glob
 import os
 
 VARIANTS = {"cpu": "llvm_ad_rgb", "cuda": "cuda_ad_rgb"}
-VARIANT = VARIANTS["cpu"]
 DEVICES = ("auto", *VARIANTS)
 
 # Newest first; the first one that exists is used.

@@ -40,15 +40,14 @@ class ImageFormation:
     V : (n,3) float array, initial vertex positions; F : (m,3) int array.
     scene, res, spp, sppp, device : as ``Renderer``'s.
     background : "environment", "screen" or "white" (module docstring); tone : "srgb" or "linear".
-    outward : as ``Renderer``'s (False: F is turned outwards already).
     """
 
     def __init__(self, V, F, *, scene=None, res: int = 224, spp: int = 4, sppp: int = 1, device=None,
-                 background: str = "environment", tone: str = "srgb", outward: bool = True):
+                 background: str = "environment", tone: str = "srgb"):
         if background not in BACKGROUNDS or tone not in TONES:
             raise ValueError(f"background={background!r}, tone={tone!r}: choose from {BACKGROUNDS} and {TONES}")
         self.background, self.tone = background, tone
-        kw = dict(res=res, spp=spp, sppp=sppp, device=device, outward=outward)
+        kw = dict(res=res, spp=spp, sppp=sppp, device=device)
         self.renderer = Renderer(V, F, scene=scene, environment=background == "environment", **kw)
         self.coverage = Renderer(V, F, scene=COVERAGE_SCENE, **kw) if background != "environment" else None
 

@@ -59,12 +59,11 @@ class Renderer:
         already in use, else cpu. Images, gradients and visibility come back as torch tensors on it.
     environment : False turns the scene's random-background environment (its envmap that reads
         ``$background``) black, for backgrounds composited in screen space: it then lights nothing.
-    outward : turn the faces outwards here (``geometry.orientation.outward_faces``); False when F
-        is turned already.
+    F's faces are turned outwards here, the one place a mesh is (``geometry.orientation.outward_faces``).
     """
 
     def __init__(self, V, F, scene=None, res: int = 224, spp: int = 8, sppp: int = 1, integrator=None,
-                 vertex_colors=None, device: str | None = None, environment: bool = True, outward: bool = True):
+                 vertex_colors=None, device: str | None = None, environment: bool = True):
         self.mi = mi = mitsuba(device)
         import drjit as dr
 
@@ -79,8 +78,7 @@ class Renderer:
         check_scene_xml(self.scene_path)
         V = np.asarray(V, dtype=np.float32)
         # faces turned outwards: the projective integrator's silhouette gradients depend on it
-        # (outward=False: the caller turned them already, as a run does once for its scenes)
-        F = (outward_faces(V, F) if outward else np.asarray(F)).astype(np.uint32)
+        F = outward_faces(V, F).astype(np.uint32)
         self.n_verts = len(V)
         with tempfile.TemporaryDirectory(prefix="mideform-") as tmp:
             ply = os.path.join(tmp, "mesh.ply")

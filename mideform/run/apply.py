@@ -21,16 +21,15 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from ..config import ConfigError, DeformConfig
 from ..io import load_mesh
 from ..geometry import normalize
-from ..optimize.constraints import constraints_for
-from ..optimize.parameterization import make_parameterization
+from ..parameterization.constraints import constraints_for
+from ..parameterization.parameterization import build_parameterization, settings_of
 from ..io.gltf import GLTF_EXTENSIONS
 from .outputs import copy_materials, result_name, untangled, write_result_mesh, written_source_pairs
-from .folder import CHECKPOINT, RUN_FILE, RunError
+from .folder import CHECKPOINT, RUN_FILE, RunError, read_checkpoint
 from .loop import load_input
 
 __all__ = ["apply_run", "parse_strengths", "strength_paths"]
@@ -71,7 +70,7 @@ def _read_run(run_dir: Path):
         raise RunError(f"{run_dir / RUN_FILE}: unreadable; give the folder of a mideform deform run") from None
     if not (run_dir / CHECKPOINT).is_file():
         raise RunError(f"{run_dir}: no {CHECKPOINT}; the run has not finished an iteration")
-    state = torch.load(run_dir / CHECKPOINT, weights_only=True, map_location="cpu")["state"]  # a GPU run, too
+    state = read_checkpoint(run_dir)["state"]  # a GPU run's too, on the CPU
     mesh = Path(meta.get("mesh", ""))
     if mesh.is_file():
         loaded, _ = load_input(mesh)
@@ -79,7 +78,7 @@ def _read_run(run_dir: Path):
         loaded = load_mesh(run_dir / "source_colors.ply")
     else:
         raise RunError(f"{run_dir}: the input mesh {mesh} is gone and the run has no source_colors.ply")
-    return cfg, state["param"], loaded
+    return cfg, state["parameter"], loaded
 
 
 def _signed(record: dict, sign: float) -> dict:
@@ -89,12 +88,12 @@ def _signed(record: dict, sign: float) -> dict:
     return dict(record, **{k: -record[k] for k in ("s", "s_max", "s_dirty", "lowest_strength") if record.get(k) is not None})
 
 
-def apply_run(run_dir, strengths, out, *, images: bool = True, allow_intersections: bool = False,
+def apply_run(run_dir, strengths, out, *, figures: bool = True, allow_intersections: bool = False,
               lam: float | None = None, local_step: str | None = None) -> dict:
     """Write the run in ``run_dir`` at each strength in ``strengths`` (list of floats) to ``out``.
 
     out : the mesh file for one strength; for several, ``<stem>_s<value>.obj`` beside it and,
-    with ``images``, ``<stem>_strip.png`` (the meshes left to right in correspondence colours).
+    with ``figures``, ``<stem>_strip.png`` (the meshes left to right in correspondence colours).
     allow_intersections : write each strength as asked even where it adds self-intersections.
     lam : for a ``--param normals`` run, the λ to solve its normals at, in Geometry in Style's units
     (None: the run's own; a run folder written before those units replays as it was made).
@@ -106,7 +105,7 @@ def apply_run(run_dir, strengths, out, *, images: bool = True, allow_intersectio
     run_dir, out = Path(run_dir), Path(out)
     if out.is_dir():
         raise ConfigError(f"--out {out} is a folder; give a mesh file name such as {out / 'result.obj'}")
-    cfg, param, loaded = _read_run(run_dir)
+    cfg, parameter, loaded = _read_run(run_dir)
     if lam is not None:
         if cfg.param != "normals":
             raise ConfigError(f"--lambda {lam:g}: only a --param normals run has a λ; {run_dir} is a --param {cfg.param} run")
@@ -119,25 +118,27 @@ def apply_run(run_dir, strengths, out, *, images: bool = True, allow_intersectio
     if out.suffix.lower() != wanted and not (loaded.gltf is not None and out.suffix.lower() in GLTF_EXTENSIONS):
         raise ConfigError(f"--out {out}: the run's input is written as {wanted}; give a file name ending in {wanted}")
     V_unit, transform = normalize(loaded.V, up=cfg.up)
-    field = make_parameterization(cfg.param, V_unit, loaded.F, constraints_for(cfg, loaded, transform),
-                                  normals_lambda=cfg.normals_lambda if lam is None else lam,
-                                  normals_centring=cfg.normals_centring,
-                                  normals_local_step=local_step or cfg.normals_local_step)
-    if param.shape != field.parameter.shape:
+    own = settings_of(cfg.param, cfg)
+    if lam is not None:
+        own["normals_lambda"] = lam
+    if local_step is not None:
+        own["normals_local_step"] = local_step
+    parameterization = build_parameterization(cfg.param, V_unit, loaded.F, constraints_for(cfg, loaded, transform), **own)
+    if parameter.shape != parameterization.parameter.shape:
         raise RunError(f"{run_dir}: the checkpoint does not fit the mesh {loaded.path} (was it changed?)")
     paths, times, meshes, written, records = strength_paths(out, strengths), [], [], [], []
     source_pairs = written_source_pairs(loaded, transform, V_unit)
     out.parent.mkdir(parents=True, exist_ok=True)
     for s, path in zip(strengths, paths):
         t0 = time.perf_counter()
-        V = field.vertices_at(param, s)  # the solve, with the factor made once above
+        V = parameterization.vertices_at(parameter, s)  # the solve, with the factor made once above
         times.append(time.perf_counter() - t0)
         record = None
         if s != 0.0:  # along the line to S, either way (S < 0 reverses the deformation)
             sign = 1.0 if s > 0 else -1.0
-            V, record = untangled(loaded, transform, V_unit, lambda u: field.vertices_at(param, sign * np.asarray(u)),
-                                  abs(s), allow=allow_intersections, domain=field.strength_domain,
-                                  mirror=field.constraints.pair, source_pairs=source_pairs)
+            V, record = untangled(loaded, transform, V_unit, lambda u: parameterization.vertices_at(parameter, sign * np.asarray(u)),
+                                  abs(s), allow=allow_intersections, domain=parameterization.strength_domain,
+                                  mirror=parameterization.constraints.pair, source_pairs=source_pairs)
             record = _signed(record, sign)
             s = record["s"]
         written.append(s)
@@ -146,11 +147,11 @@ def apply_run(run_dir, strengths, out, *, images: bool = True, allow_intersectio
         write_result_mesh(path, loaded, loaded.to_file_order(transform.invert(V)))
     copy_materials(out.parent, loaded)
     strip = None
-    if images and len(strengths) > 1:
+    if figures and len(strengths) > 1:
         from .figures import color_renderer, snapshot_strip
         from ..render.previews import save_png
 
         strip = out.with_name(f"{out.stem}_strip.png")
         save_png(strip, snapshot_strip(color_renderer(V_unit, loaded.F, res=192), meshes))
-    return {"parameterization": field.report(), "outputs": [str(p) for p in paths], "strengths": list(strengths), "written": written,
+    return {"parameterization": parameterization.report(), "outputs": [str(p) for p in paths], "strengths": list(strengths), "written": written,
             "intersections": records, "solve_s": times, "strip": None if strip is None else str(strip)}

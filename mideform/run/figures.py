@@ -15,7 +15,7 @@ from PIL import Image
 
 from ..io.atomic import atomic_write_bytes
 from ..io import correspondence_colors
-from ..guidance.losses import LOSS_NAMES
+from ..optimize.losses import loss_names
 from ..render.cameras import Camera, framing_distance, with_key_light
 from ..render.colour import to_uint8
 from ..render.previews import save_png
@@ -77,7 +77,7 @@ def loss_curves(log_rows: list[dict], path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    for key in (*LOSS_NAMES, "total"):
+    for key in (*loss_names(), "total"):
         pts = [(row["iter"], row[key]) for row in log_rows if isinstance(row.get(key), (int, float))]
         if pts:
             ax.plot(*zip(*pts), label=key, lw=1.2)

@@ -13,7 +13,8 @@ from .. import __version__
 from ..config import DeformConfig
 from ..io.atomic import atomic_write_bytes
 
-__all__ = ["RunError", "CHECKPOINT", "RUN_FILE", "run_identity", "prepare_out", "read_log", "write_log"]
+__all__ = ["RunError", "CHECKPOINT", "CHECKPOINT_FORMAT", "RUN_FILE", "run_identity", "prepare_out", "read_checkpoint",
+           "read_log", "write_log"]
 
 CHECKPOINT = "checkpoint.pt"
 RUN_FILE = "config.json"
@@ -56,16 +57,24 @@ def prepare_out(out: Path, identity: dict, resume: bool) -> bool:
 
 
 _RESUMABLE_CHANGES = ("device", "deterministic", "allow_intersections")
-# settings this version no longer has, at the one value it still computes: a run made with it resumes
-_REMOVED = {"delta_order": "reference"}
+CHECKPOINT_FORMAT = 2  # 2: the state's "parameter" and each best mesh's
+
+
+def read_checkpoint(out: Path, device="cpu") -> dict:
+    """The run's checkpoint, its tensors on ``device``; RunError (one line) for one of another format."""
+    import torch
+
+    ckpt = torch.load(out / CHECKPOINT, weights_only=True, map_location=device)
+    if ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise RunError(f"{out / CHECKPOINT}: written by an earlier mideform (checkpoint format {ckpt.get('format')}, "
+                       f"this one reads {CHECKPOINT_FORMAT}); run again into another --out")
+    return ckpt
 
 
 def _comparable(config: dict) -> dict:
     """A config as config.json holds it (lists, not tuples; one prompt as a list of one), less
     what a resumed run may change: the device (another machine), --deterministic and
-    --allow-intersections (how it runs and what it writes, not what it optimises), and a removed
-    setting at the value this version computes (``_REMOVED``)."""
-    config = {k: v for k, v in config.items() if not (k in _REMOVED and v == _REMOVED[k])}
+    --allow-intersections (how it runs and what it writes, not what it optimises)."""
     try:
         config = DeformConfig(**config).to_dict()
     except TypeError:  # a setting this version does not know: compared as it is

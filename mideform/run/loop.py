@@ -22,12 +22,15 @@ from ..config import ConfigError, DeformConfig, resolve_config
 from .figures import write_figures
 from ..io import LoadedMesh, load_mesh, mesh_from_arrays
 from ..geometry import NormalizeTransform, normalize
-from ..guidance.losses import LOSS_NAMES
-from ..guidance.targets import read_image_targets, target_labels
-from ..optimize.constraints import constraints_for
-from ..optimize.deformation import STAGES, Deformation, encoder_precision
-from .assemble import assemble
-from .folder import CHECKPOINT, RUN_FILE, RunError, prepare_out, read_log, run_identity, write_log
+from ..geometry.strength_domain import PER_VERTEX
+from ..optimize.losses import loss_names
+from ..guidance.guidance import guidance_parts
+from ..parameterization.constraints import constraints_for
+from ..guidance.precision import guidance_precision
+from ..optimize.deformation import STAGES, Deformation
+from .assemble import assemble, prepare_guidance
+from .folder import (CHECKPOINT, CHECKPOINT_FORMAT, RUN_FILE, RunError, prepare_out, read_checkpoint, read_log,
+                     run_identity, write_log)
 from .outputs import backoff_note, untangled, write_json, written_source_pairs, write_mesh_outputs, write_result_mesh
 from ..render.backend import VARIANTS, make_deterministic, peak_memory_mib, resolve_device
 from ..render.previews import preview_images, preview_layers, save_exr, save_png
@@ -36,7 +39,7 @@ from ..render.scenes import scene_mesh_file
 __all__ = ["deform", "RunError", "Interrupted", "load_input"]
 
 FIGURE_SNAPSHOTS = 6  # the last N snapshots go into the figures
-BEST = ("clip", "total")  # best_<name>.obj: the vertices with the lowest such loss, as the reference keeps
+BEST = ("total",)  # best_<name>.obj: the vertices with the lowest such loss, beside each guidance's ``keep_best``
 
 
 class Interrupted(KeyboardInterrupt):
@@ -66,7 +69,7 @@ class _Run:
 
     snapshots : [(iterations done, (n,3) vertices in the unit frame)], kept in memory for the figures.
     best : {loss name: {"loss": float, "iteration": int, "V": (n,3) float32 tensor, unit frame,
-    "param": the parameter V was solved from (None in a checkpoint written before it was kept)}}.
+    "parameter": the parameter V was solved from}}.
     """
 
     out: Path
@@ -74,7 +77,6 @@ class _Run:
     loaded: LoadedMesh
     transform: NormalizeTransform
     deformation: Deformation
-    encoder: object
     rows: list = field(default_factory=list)
     snapshots: list = field(default_factory=list)
     best: dict = field(default_factory=dict)
@@ -85,25 +87,22 @@ class _Run:
 
 # --- the run ------------------------------------------------------------------------------------------
 def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out="out", *, preset: str = "cpu",
-           config_file=None, resume: bool = False, progress: bool = True, encoder=None, images: bool = True,
+           config_file=None, resume: bool = False, progress: bool = True, encoder=None, figures: bool = True,
            exr: bool = False, **settings) -> dict:
     """Deform ``mesh`` towards ``prompt``; write results to ``out``; return the summary dict.
 
     mesh : path of an OBJ/PLY/OFF/glTF/GLB file or scene XML, or a (V, F) pair of arrays.
     prompt / base_prompt : target text and a text describing the source (enables the Δclip loss).
     preset : "cpu" (default), "paper", "demo", "tiny"; config_file : JSON/TOML of settings;
-    settings : any ``DeformConfig`` field (iters, views, res, alpha, beta, param, vc, seed, …).
-    encoder : an encoder spec (as ``--encoder``) or an already loaded Encoder object.
-    images : PNG renders and figures; exr : also ``renders/*.exr``, linear radiance with alpha and depth.
-    Mirrors ``mideform deform``; raises MeshError / ConfigError / EncoderError / RunError for bad
-    input, ``Interrupted`` after Ctrl-C (outputs and checkpoint written).
+    settings : any ``DeformConfig`` field (iters, views, res, alpha, beta, param, guidance, seed, …).
+    encoder : for CLIP's guidance, an encoder spec (as ``--encoder``) or an already loaded Encoder.
+    figures : PNG renders and figures; exr : also ``renders/*.exr``, linear radiance with alpha and depth.
+    Mirrors ``mideform deform``; raises MeshError / ConfigError / RunError or a guidance's own
+    error for bad input, ``Interrupted`` after Ctrl-C (outputs and checkpoint written).
     """
-    from ..guidance.encoders import auto_encoder, load_encoder
-    from ..guidance.encoders.specs import BUNDLED, unknown_words
-
     if isinstance(encoder, str):  # a spec, like --encoder; else an Encoder object (or None)
         settings["encoder"], encoder = encoder, None
-    explicit_encoder = settings.get("encoder") is not None
+    explicit = {k for k, v in settings.items() if v is not None}
     cfg = _absolute_paths(resolve_config(preset, config_file, prompt=prompt, base_prompt=base_prompt, **settings))
     if not cfg.prompt and not cfg.image_prompt:
         raise ConfigError("no target: give --prompt with a text description of the target shape, or --image-prompt")
@@ -117,34 +116,12 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
     device, why = resolve_device(cfg.device)  # --device cuda without one: one line, before any output
     identity = run_identity(cfg, label)
     identity["device"] = {"device": device, "variant": VARIANTS[device],
-                          "encoder_precision": encoder_precision(cfg.precision, device)}
+                          "encoder_precision": guidance_precision(cfg.precision, device)}
     V_unit, transform = normalize(loaded.V, up=cfg.up)
     constraints = constraints_for(cfg, loaded, transform)  # bad --region/--anchors/--symmetry: before any output
-    targets = read_image_targets(cfg)
-    diffusion = None
-    if cfg.guidance == "sds":  # a missing or wrong model: one line, before any output
-        from ..guidance.sds_guidance import load_diffusion
-
-        diffusion = load_diffusion(cfg, device)
     do_resume = prepare_out(out, identity, resume)
-    if cfg.guidance == "sds" and not (cfg.w_clip or cfg.w_delta or cfg.beta):
-        encoder = None  # score distillation alone: no CLIP encoder to load
-    elif encoder is None and cfg.encoder == "auto" and cfg.preset == "paper" and not explicit_encoder:
-        encoder = _paper_encoder()
-    elif encoder is None and cfg.encoder == "auto":
-        encoder, note = auto_encoder()
-        if note:
-            print(f"mideform: {note}", file=sys.stderr)
-    elif encoder is None:
-        encoder = load_encoder(cfg.encoder)
-    for p in (*cfg.prompt, *filter(None, [cfg.base_prompt])) if encoder is not None else ():
-        encoder.check_prompt(p)
-    vocabulary_note = (unknown_words([*cfg.prompt, cfg.base_prompt], encoder.pretrained)
-                       if getattr(encoder, "name", None) == BUNDLED else None)
-    if cfg.vc and encoder is not None:
-        encoder.check_stride(cfg.vc_stride)  # before any output, not at the first view-consistency step
-    if vocabulary_note:  # the run goes on: the words still tokenize
-        print(f"mideform: {vocabulary_note}", file=sys.stderr)
+    # each guidance loads and checks what it needs (a missing model: one line), before any output
+    prepared = prepare_guidance(cfg, device, encoder=encoder, explicit=explicit)
     if cfg.device == "auto":  # after every check of the input: a refused run prints only its error
         print(f"mideform: device {device}" + (f" ({why})" if why else ""), file=sys.stderr)
     if cfg.deterministic:
@@ -156,13 +133,12 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
     if scene_xml is not None:
         atomic_write_bytes(out / "scene.xml", scene_xml)
         cfg = type(cfg)(**dict(cfg.to_dict(), scene=str(out / "scene.xml")))
-    deformation = assemble(V_unit, loaded.F, cfg, encoder, constraints, targets, device=device, diffusion=diffusion)
-    run = _Run(out, cfg, loaded, transform, deformation, encoder)
+    deformation = assemble(V_unit, loaded.F, cfg, prepared, constraints, device=device)
+    run = _Run(out, cfg, loaded, transform, deformation)
     if do_resume:
-        ckpt = torch.load(out / CHECKPOINT, weights_only=True, map_location=deformation.device)  # resumable elsewhere
+        ckpt = read_checkpoint(out, deformation.device)  # resumable elsewhere
         run.deformation.load_state_dict(ckpt["state"])
-        run.done, run.wall = int(ckpt["iterations_done"]), float(ckpt["wall_s"])
-        run.best = ckpt.get("best", {})
+        run.done, run.wall, run.best = int(ckpt["iterations_done"]), float(ckpt["wall_s"]), ckpt["best"]
         run.snapshots = _read_snapshots(run)
     write_json(out / RUN_FILE, identity)
     log_path = out / "log.jsonl"
@@ -172,10 +148,10 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         _loop(run, log_path, progress)
     except KeyboardInterrupt:
         _save_checkpoint(run)
-        _finish(run, images, exr, interrupted=True)
+        _finish(run, figures, exr, interrupted=True)
         raise Interrupted(run.done, out) from None
     _save_checkpoint(run)
-    return _finish(run, images, exr)
+    return _finish(run, figures, exr)
 
 
 def _absolute_paths(cfg: DeformConfig) -> DeformConfig:
@@ -187,17 +163,6 @@ def _absolute_paths(cfg: DeformConfig) -> DeformConfig:
     return type(cfg)(**dict(cfg.to_dict(), region=absolute(cfg.region), anchors=absolute(cfg.anchors),
                             image_prompt=tuple(absolute(p) for p in cfg.image_prompt),
                             base_image=absolute(cfg.base_image)))
-
-
-def _paper_encoder():
-    """CLIP ViT-B/32 for ``--preset paper``: the paper means real CLIP, so no quiet fallback."""
-    from ..guidance.encoders import EncoderError, load_encoder
-
-    try:
-        return load_encoder("ViT-B-32:openai")
-    except EncoderError as exc:
-        raise EncoderError(f"--preset paper runs with CLIP ViT-B/32 and {exc}; or choose another model with "
-                           "--encoder (e.g. --encoder bundled)") from None
 
 
 def _loop(run: _Run, log_path: Path, progress: bool) -> None:
@@ -220,7 +185,7 @@ def _loop(run: _Run, log_path: Path, progress: bool) -> None:
                 run.wall = wall_before + time.perf_counter() - t_begin
                 if step.rolled_back:
                     tqdm.write(f"iteration {t}: non-finite {step.losses['rejected']}; step undone, lr -> {step.lr:g}")
-                bar.set_postfix({k: f"{step.losses[k]:.3f}" for k in LOSS_NAMES if k in step.losses}
+                bar.set_postfix({k: f"{step.losses[k]:.3f}" for k in loss_names() if k in step.losses}
                                 | {"s/it": f"{sum(step.times.values()):.2f}"})
                 if run.done % cfg.snapshot_every == 0 or run.done == cfg.iters:
                     _snapshot(run)
@@ -231,20 +196,28 @@ def _loop(run: _Run, log_path: Path, progress: bool) -> None:
         run.wall = wall_before + time.perf_counter() - t_begin
 
 
+def _target_labels(cfg) -> list[dict]:
+    """[{"prompt": text} or {"image": path}, with "weight"], in the order of ``prompt_weights``."""
+    labels = [{"prompt": p} for p in cfg.prompt] + [{"image": str(p)} for p in cfg.image_prompt]
+    for label, w in zip(labels, cfg.target_weights):
+        label["weight"] = round(w, 6)
+    return labels
+
+
 def _keep_best(run: _Run, step) -> None:
-    """Remember the vertices of the lowest finite clip and total losses so far."""
-    for name in BEST:
+    """Remember the vertices of the lowest finite losses so far: each guidance's ``keep_best`` and the total."""
+    for name in (*(n for kind in guidance_parts(run.cfg) for n in kind.keep_best), *BEST):
         loss = step.losses.get(name)
         if step.vertices is None or loss is None or not np.isfinite(loss):
             continue
         if name not in run.best or loss < run.best[name]["loss"]:
             run.best[name] = {"loss": float(loss), "iteration": int(step.iteration), "V": step.vertices.clone(),
-                              "param": None if step.parameter is None else step.parameter.clone()}
+                              "parameter": None if step.parameter is None else step.parameter.clone()}
 
 
 def _save_checkpoint(run: _Run) -> None:
     buf = io.BytesIO()
-    torch.save({"format": 1, "iterations_done": run.done, "wall_s": run.wall,
+    torch.save({"format": CHECKPOINT_FORMAT, "iterations_done": run.done, "wall_s": run.wall,
                 "state": run.deformation.state_dict(), "best": run.best}, buf)
     atomic_write_bytes(run.out / CHECKPOINT, buf.getvalue())
 
@@ -288,51 +261,40 @@ def _untangle(run: _Run, V_src: np.ndarray, V: np.ndarray, what: str, parameter=
     (``outputs.untangled``): with its parameter, J₀ + s_f·(J − J₀) solved (or V₀ + s_v·D, or R_i^s), else
     per vertex on the straight line from the source (the solve is affine, so a single strength is
     the line J₀ + s·(J − J₀) and the run's constraints hold on it); one line says what it did."""
-    param = run.deformation.param
-    if parameter is not None and not _solves_to(param, parameter, V):
-        parameter = None  # the parameter does not give V (another version's checkpoint): the line, per vertex
+    parameterization = run.deformation.parameterization
 
     def vertices_at(s):
         s = np.asarray(s, dtype=np.float64)
-        if parameter is not None and (s.ndim or not param.linear):  # normals: R^s is not the straight line
-            return param.vertices_at(parameter, s)
+        if parameter is not None and (s.ndim or not parameterization.linear):  # normals: R^s is not the line
+            return parameterization.vertices_at(parameter, s)
         return V_src + (s[:, None] if s.ndim else s) * (V - V_src)
 
-    domain = param.strength_domain if parameter is not None else "vertices"
+    domain = parameterization.strength_domain if parameter is not None else PER_VERTEX
     obj = what != "the result" and run.loaded.gltf is not None  # best_*.obj of a glTF input: 17-digit OBJ
     if obj not in run.source_pairs:
         run.source_pairs[obj] = written_source_pairs(run.loaded, run.transform, V_src, obj=obj)
     source = run.source_pairs[obj]
     V_out, record = untangled(run.loaded, run.transform, V_src, vertices_at, allow=run.cfg.allow_intersections,
-                              domain=domain, mirror=param.constraints.pair, source_pairs=source, obj=obj)
+                              domain=domain, mirror=parameterization.constraints.pair, source_pairs=source, obj=obj)
     note = backoff_note(record, what)
     if note:
         print(f"mideform: {note}", file=sys.stderr)
     return V_out, record
 
 
-def _solves_to(param, parameter, V: np.ndarray) -> bool:
-    """Whether ``parameter`` solved in float64 gives V (n,3) to float32 rounding (1e-5 of its size)."""
-    try:
-        V_param = param.vertices_at(parameter, 1.0)
-    except (ValueError, RuntimeError):  # a parameter of another shape
-        return False
-    return V_param.shape == V.shape and float(np.abs(V_param - V).max()) <= 1e-5 * max(1.0, float(np.abs(V).max()))
-
-
-def _finish(run: _Run, images: bool, exr: bool = False, interrupted: bool = False) -> dict:
+def _finish(run: _Run, figures: bool, exr: bool = False, interrupted: bool = False) -> dict:
     """The outputs of a run so far: meshes, renders, figures and summary.json; returns the summary."""
     d, cfg, loaded = run.deformation, run.cfg, run.loaded
     V_src = d.V0.double().cpu().numpy()
-    V_res, intersections = _untangle(run, V_src, _current_vertices(d), "the result", d.param.parameter)
+    V_res, intersections = _untangle(run, V_src, _current_vertices(d), "the result", d.parameterization.parameter)
     paths = write_mesh_outputs(run.out, loaded, run.transform, V_src, V_res)
     best_intersections = {}
     for name, best in run.best.items():
         paths[f"best_{name}"] = run.out / f"best_{name}.obj"
         V_best, best_intersections[name] = _untangle(run, V_src, best["V"].double().cpu().numpy(), f"best_{name}.obj",
-                                                        best.get("param"))
+                                                        best["parameter"])
         write_result_mesh(paths[f"best_{name}"], loaded, _in_input_frame(run, V_best))
-    if images:
+    if figures:
         for name, img in preview_images(d.renderer, V_res).items():
             save_png(run.out / "renders" / f"result_{name}.png", img)
         for name, img in preview_images(d.renderer, d.V0.cpu().numpy()).items():
@@ -347,7 +309,7 @@ def _finish(run: _Run, images: bool, exr: bool = False, interrupted: bool = Fals
     stage_means = {s: float(np.mean([r["times"].get(s, 0.0) for r in rows])) if rows else 0.0 for s in STAGES}
     last = rows[-1] if rows else {}
     similarity = next((r["similarity"] for r in reversed(rows) if r.get("similarity")), None)
-    targets = target_labels(cfg)
+    targets = _target_labels(cfg)
     for k, t in enumerate(targets):
         t["final_similarity"] = None if similarity is None else round(float(similarity[k]), 6)
     summary = {
@@ -357,15 +319,15 @@ def _finish(run: _Run, images: bool, exr: bool = False, interrupted: bool = Fals
         "wall_time_s": round(run.wall, 3),
         "mean_time_per_iteration_s": round(sum(stage_means.values()), 4),
         "mean_time_per_stage_s": {k: round(v, 5) for k, v in stage_means.items()},
-        "final_losses": {k: last[k] for k in (*LOSS_NAMES, "total") if k in last},
+        "final_losses": {k: last[k] for k in (*loss_names(), "total") if k in last},
         "targets": targets,
-        "constraints": d.param.constraints.report(),
-        "parameterization": d.param.report(),
+        "constraints": d.parameterization.constraints.report(),
+        "parameterization": d.parameterization.report(),
         "best": {name: {"iteration": b["iteration"], "loss": b["loss"], "intersections": best_intersections[name]}
                  for name, b in run.best.items()},
         "intersections": intersections,
         "rolled_back_steps": d.rollbacks,
-        "encoder": None if run.encoder is None else run.encoder.describe(),
+        "encoder": None if getattr(d.guidance, "encoder", None) is None else d.guidance.encoder.describe(),
         "guidance": d.guidance.describe(),
         "peak_memory_mib": {k: round(v, 1) for k, v in peak_memory_mib(d.device_name).items()},
         "device": {"device": d.device_name, "variant": VARIANTS[d.device_name], "encoder_precision": d.precision},

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..io.atomic import atomic_write_bytes
 from ..geometry.backoff import back_off
+from ..geometry.strength_domain import PER_VERTEX
 from ..geometry.intersections import intersecting_pairs, obj_written
 from ..io import correspondence_colors, write_obj, write_ply
 from ..io.gltf import GLTF_EXTENSIONS, gltf_written, write_gltf_like
@@ -59,12 +60,12 @@ def _as_written(loaded, transform, V, obj: bool = False) -> np.ndarray:
 
 
 def untangled(loaded, transform, V_source, vertices_at, s_max: float = 1.0, allow: bool = False,
-              domain: str = "vertices", mirror=None, source_pairs=None, obj: bool = False):
+              domain=PER_VERTEX, mirror=None, source_pairs=None, obj: bool = False):
     """The result moved back where, as written, it adds a self-intersection the source does not have.
 
     loaded : LoadedMesh; transform : NormalizeTransform; V_source : (n,3) unit-frame source;
     vertices_at : strength -> (n,3) unit-frame mesh, for one strength (s_max: the result) or one
-    per element of ``domain`` ("faces" for Jacobians, "vertices" for offsets or a straight line);
+    per element of ``domain`` (the parameterisation's ``StrengthDomain``; per vertex for a straight line);
     mirror : (n,) each vertex's mirror image under --symmetry, or None. The check runs on the mesh
     as written (input frame, file order, the file's rounding); only new intersections count, and
     they are moved back locally, with one strength for the whole mesh as the fallback

@@ -32,6 +32,7 @@ import torch
 from ..config import ConfigError
 from ..geometry.normals import LOCAL_STEPS, NormalsSolver
 from ..geometry.intersections import intersecting_pairs
+from ..geometry.strength_domain import PER_VERTEX
 from ..geometry.backoff import back_off
 from ..io import mesh_from_arrays, write_obj, write_ply
 
@@ -156,7 +157,7 @@ def apply_saved_deformation(path, strengths, out, *, lam: float | None = None, l
         record = None
         if s != 0.0:
             sign = 1.0 if s > 0 else -1.0
-            found = back_off(lambda u: vertices_at(sign * np.asarray(u)), saved.F, V_source, "vertices", s_max=abs(s),
+            found = back_off(lambda u: vertices_at(sign * np.asarray(u)), saved.F, V_source, PER_VERTEX, s_max=abs(s),
                              source_pairs=source_pairs, allow=allow_intersections)
             V, record = found.V, _signed(found.summary(), sign)
             s = record["s"]

@@ -26,7 +26,7 @@ def run_row(row: Row, out: str, eval_encoder: str = "auto", threads: int | None 
             import torch
 
             torch.set_num_threads(threads)
-        from ...guidance.encoders import load_encoder
+        from ...guidance.clip.encoders import load_encoder
         from ..rprecision import eval_embeddings
         from ...geometry import normalize
         from ...io import load_mesh

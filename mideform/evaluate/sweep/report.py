@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...guidance.losses import LOSS_NAMES
+from ...optimize.losses import loss_names
 from ..metrics import pool_area_ratios
 
 __all__ = ["METRIC_COLUMNS", "GIS_COLUMNS", "variant_statistics"]
@@ -58,7 +58,7 @@ def _tables(results, out: Path, eval_encoder: str, log) -> dict:
     if ok:  # R-precision needs the whole set's prompts: computed here, not per row
         import torch
 
-        from ...guidance.encoders import load_encoder
+        from ...guidance.clip.encoders import load_encoder
         from ..rprecision import r_precision
 
         enc = load_encoder(eval_encoder)
@@ -121,7 +121,7 @@ def _plots(results, variants, out: Path) -> None:
             continue
         rows = [json.loads(line) for line in log_path.read_text().splitlines() if line.strip()]
         fig, ax = plt.subplots(figsize=(5, 3))
-        for key in (*LOSS_NAMES, "total"):
+        for key in (*loss_names(), "total"):
             pts = [(x["iter"], x[key]) for x in rows if key in x]
             if pts:
                 ax.plot(*zip(*pts), label=key)

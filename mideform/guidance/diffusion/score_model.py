@@ -18,12 +18,11 @@ from dataclasses import dataclass
 
 import torch
 
-from .diffusion_models import DiffusionError, ModelSpec, check_folder, resolve_folder
-from .hub import first_line
+from .models import OFFLOAD, DiffusionError, ModelSpec, check_folder, resolve_folder
+from ..hub import first_line
 
 __all__ = ["ScoreModel", "load_score_model", "OFFLOAD", "INPUT_SIZE"]
 
-OFFLOAD = ("none", "model", "sequential")
 INPUT_SIZE = {"if1": 64, "if2": 256, "sd": 512}  # the image each model is shown (SD: before its VAE)
 
 

@@ -29,8 +29,8 @@ from torch.utils.checkpoint import checkpoint
 
 from dataclasses import dataclass
 
-from .weight_schedule import ramp
-from .guidance import Clock, Seen
+from .weight_schedule import stage_weight_schedule
+from ..guidance import Clock, RenderedViews
 from .score_distillation import cascaded_condition, sds_gradient, sds_loss, timestep_bounds
 
 __all__ = ["SdsGuidance", "DiffusionParts", "load_diffusion", "view_suffix", "VIEW_SUFFIXES"]
@@ -62,7 +62,7 @@ def load_diffusion(config, device: str = "cpu") -> DiffusionParts:
     """The models and prompt embeddings ``config`` asks for, checked before anything is written:
     the prompts first (stage I's text encoder, on the CPU, then freed), then the UNets (and VAE).
     DiffusionError (one line) for a model that is missing or of the wrong kind."""
-    from .diffusion_models import check_folder, parse_spec, resolve_folder
+    from .models import check_folder, parse_spec, resolve_folder
     from .prompt_embeddings import prompt_embeddings
     from .score_model import check_offload, load_score_model
 
@@ -95,8 +95,6 @@ class SdsGuidance:
     device : where the models run.  report : for summary.json (the prompt cache's hits and misses).
     """
 
-    uses_source = False
-
     def __init__(self, config, stage1, stage2, embeddings: dict, uncond: torch.Tensor, device=None,
                  report: dict | None = None):
         self.cfg = config
@@ -106,9 +104,8 @@ class SdsGuidance:
         self.embeddings = {k: v.to(self.device) for k, v in embeddings.items()}
         self.uncond = uncond.to(self.device)
         self.weights = config.target_weights[: len(config.prompt)]
-        self.stage2_weight = ramp(config.stage2_weight)
+        self.stage2_weight = stage_weight_schedule(config.stage2_weight)
         self.passes = int(config.sds_passes)
-        self.similarities = torch.zeros(0, device=self.device)  # score distillation has no similarity to log
 
     def describe(self) -> dict:
         def model(m):
@@ -125,17 +122,17 @@ class SdsGuidance:
         hi = c.t_max if c.t_max_end is None else c.t_max + (c.t_max_end - c.t_max) * t / max(1, c.iters - 1)
         return timestep_bounds(model.num_train_timesteps, c.t_min, max(c.t_min, hi))
 
-    def terms(self, seen: Seen, clock: Clock) -> dict[str, torch.Tensor]:
-        views = seen.views
-        t_iter, k = int(views.iteration), int(seen.pass_index)
+    def terms(self, rendered: RenderedViews, clock: Clock) -> dict[str, torch.Tensor]:
+        views = rendered.views
+        t_iter, k = int(views.iteration), int(rendered.pass_index)
         gen = torch.Generator().manual_seed(int(np.random.SeedSequence([self.cfg.seed, t_iter, k]).generate_state(1)[0]))
-        x = seen.images
+        x = rendered.renders
         if self.cfg.guidance_res:
             x = F.interpolate(x, size=(self.cfg.guidance_res,) * 2, mode="bicubic", antialias=True, align_corners=False)
         x = (x * 2.0 - 1.0).to(self.device)
         B = x.shape[0]
         suffixes = [view_suffix(c.elevation, c.azimuth) if self.cfg.view_prompts else "" for c in views.cameras]
-        with clock("encoder_fwd"):
+        with clock("guidance_fwd"):
             x1 = F.interpolate(x, size=(self.stage1.size,) * 2, mode="bilinear", align_corners=False)
             z0 = self._latents(x1, gen) if self.stage1.vae is not None else x1
             total = 0.0

@@ -21,7 +21,7 @@ from open_clip.transformer import VisionTransformer
 
 from .base import Encoder, EncoderError
 from .stem import ConvStem
-from ..hub import first_line
+from ...hub import first_line
 from .weights import _pretrained_weights
 
 __all__ = ["ClipEncoder", "interpolate_pos_embed"]

@@ -11,7 +11,7 @@ import os
 import open_clip
 from open_clip.constants import HF_SAFE_WEIGHTS_NAME, HF_WEIGHTS_NAME
 
-from ..hub import ALLOW_DOWNLOAD_ENV, downloads_allowed, first_line, hub_cache_dir
+from ...hub import ALLOW_DOWNLOAD_ENV, downloads_allowed, first_line, hub_cache_dir
 from .base import EncoderError
 
 __all__ = ["ALLOW_DOWNLOAD_ENV"]

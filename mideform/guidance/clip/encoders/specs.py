@@ -38,7 +38,7 @@ __all__ = [
 DEFAULT_SPEC = f"{DEFAULT_ARCH}:{DEFAULT_PRETRAINED}"
 TINY = "tiny"
 BUNDLED = "bundled"
-BUNDLED_WEIGHTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "weights", "bundled.safetensors")
+BUNDLED_WEIGHTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "..", "weights", "bundled.safetensors")
 BUNDLED_WEIGHTS = os.path.normpath(BUNDLED_WEIGHTS)
 
 _TINY_OPTIONS = frozenset({"layers", "patch_size", "image_size", "width", "heads", "embed_dim", "seed"})

@@ -22,9 +22,11 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from .hub import ALLOW_DOWNLOAD_ENV, downloads_allowed, first_line, hub_cache_dir
+from ..hub import ALLOW_DOWNLOAD_ENV, downloads_allowed, first_line, hub_cache_dir
 
-__all__ = ["DiffusionError", "ModelSpec", "parse_spec", "resolve_folder", "check_folder", "KINDS"]
+OFFLOAD = ("none", "model", "sequential")  # accelerate's CPU offload of the weights: none, per model, per layer
+
+__all__ = ["DiffusionError", "ModelSpec", "parse_spec", "resolve_folder", "check_folder", "KINDS", "OFFLOAD"]
 
 # kind -> (pipeline class in model_index.json, the UNet's in_channels, what it is)
 KINDS = {

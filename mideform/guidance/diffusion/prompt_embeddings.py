@@ -21,8 +21,8 @@ from pathlib import Path
 
 import torch
 
-from .diffusion_models import DiffusionError, ModelSpec
-from .hub import first_line
+from .models import DiffusionError, ModelSpec
+from ..hub import first_line
 
 __all__ = ["prompt_embeddings", "cache_key", "cache_folder"]
 

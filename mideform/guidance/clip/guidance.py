@@ -17,7 +17,7 @@ import contextlib
 import numpy as np
 import torch
 
-from .guidance import Clock, Seen
+from ..guidance import Clock, RenderedViews
 from .losses import clip_loss, delta_clip_loss, nearest_tokens, view_consistency_loss
 from .targets import ImageTargets
 
@@ -35,32 +35,33 @@ class ClipGuidance:
 
     Parameters
     ----------
-    encoder : a loaded ``Encoder`` (``mideform.guidance.encoders``), moved to ``device``.
+    encoder : a loaded ``Encoder`` (``mideform.guidance.clip.encoders``), moved to ``device``.
     config : DeformConfig (prompt, base_prompt, target_weights, w_delta, vc_stride, vc_max_vertices,
         delta_softening, token_grid, res, seed).
     n_verts : int, the mesh's vertex count (the view-consistency subset is drawn from it).
-    images : ``ImageTargets`` (--image-prompt / --base-image) or None.
+    picture_targets : ``ImageTargets`` (--image-prompt / --base-image) or None.
     precision : "fp32", "bf16" or "fp16", the encoder's arithmetic (autocast).
     device : torch device of every tensor.
     """
 
     passes = 1  # one loss and backward pass an iteration
+    uses_visibility = True  # view consistency: which vertices each of its views sees
 
-    def __init__(self, encoder, config, n_verts: int, images: ImageTargets | None = None, precision: str = "fp32",
-                 device=None):
+    def __init__(self, encoder, config, n_verts: int, picture_targets: ImageTargets | None = None,
+                 precision: str = "fp32", device=None):
         self.cfg = cfg = config
         self.device = dev = torch.device(device or "cpu")
         self.precision = precision
         self.encoder = encoder.to(dev)
-        images = images or ImageTargets()
+        pictures = picture_targets or ImageTargets()
         with torch.no_grad():
             texts = encoder.encode_text(list(cfg.prompt)) if cfg.prompt else None
-            pics = (encoder.encode_image(picture_batch([im.to(dev) for im in images.images], encoder.input_size))
-                    if images.images else None)
+            pics = (encoder.encode_image(picture_batch([im.to(dev) for im in pictures.images], encoder.input_size))
+                    if pictures.images else None)
             self.target_embs = torch.cat([e for e in (texts, pics) if e is not None]).float()  # (k, d)
             self.base_emb = encoder.encode_text([cfg.base_prompt])[0].float() if cfg.base_prompt else None
-            self.base_image_emb = (encoder.encode_image(picture_batch([images.base.to(dev)], encoder.input_size))[0]
-                                   .float() if images.base is not None else None)
+            self.base_image_emb = (encoder.encode_image(picture_batch([pictures.base.to(dev)], encoder.input_size))[0]
+                                   .float() if pictures.base is not None else None)
         self.n_text = len(cfg.prompt)
         self.weights = torch.tensor(cfg.target_weights, dtype=torch.float32, device=dev)
         # which targets have a direction for ΔCLIP: text ones with a base prompt, and every picture
@@ -81,13 +82,13 @@ class ClipGuidance:
     def describe(self) -> dict:
         return self.encoder.describe()
 
-    def terms(self, seen: Seen, clock: Clock) -> dict[str, torch.Tensor]:
+    def terms(self, rendered: RenderedViews, clock: Clock) -> dict[str, torch.Tensor]:
         """{"clip", "delta_clip" (with a direction), "view_consistency" (on its iterations)}."""
-        cfg, enc, views, xin, srcs = self.cfg, self.encoder, seen.views, seen.images, seen.source_images
+        cfg, enc, views, xin, srcs = self.cfg, self.encoder, rendered.views, rendered.renders, rendered.source_renders
         use_delta = self.uses_source
         terms = {}
         sel, tokens, emb = list(views.vc_views), None, None
-        with clock("encoder_fwd"):
+        with clock("guidance_fwd"):
             with self._autocast():
                 if sel and cfg.vc_stride == enc.patch_size and len(sel) == len(views):
                     emb, tokens = enc.encode_image_and_tokens(xin, cfg.vc_stride, grid=cfg.token_grid)  # one pass
@@ -103,15 +104,14 @@ class ClipGuidance:
             if use_delta:
                 terms["delta_clip"] = self.directional(emb, src_emb)
         if sel:
-            with clock("encoder_fwd"):  # the token pass is encoder time; visibility and token lookup below
+            with clock("guidance_fwd"):  # the token pass, then each vertex's tokens and the loss
                 with self._autocast():
                     tokens = (enc.patch_tokens(xin[sel], cfg.vc_stride, grid=cfg.token_grid) if tokens is None
                               else tokens[sel])
                 tokens = tokens.float()
-            with clock("vc_features"):
                 keep = self.vc_vertices
                 index, vis = [], []
-                for seen_all, uv_all in seen.visibility:
+                for seen_all, uv_all in rendered.visibility:
                     visible, uv = seen_all[keep], uv_all[keep]
                     index.append(nearest_tokens(uv, cfg.res, enc.patch_size, cfg.vc_stride, enc.input_size,
                                                 tuple(tokens.shape[1:3]), bins=cfg.token_grid))

@@ -1,10 +1,10 @@
 """Loss weights over a run from Geometry in Style's schedule strings ("0.0>0.2:1000; 0.2>0.3:750")."""
 from __future__ import annotations
 
-__all__ = ["ramp"]
+__all__ = ["stage_weight_schedule"]
 
 
-def ramp(spec) -> "callable":
+def stage_weight_schedule(spec) -> "callable":
     """A weight over the iterations from Geometry in Style's schedule strings: iteration t (0-based) -> float.
 
     "0.3" is constant; "a>b:n" ramps linearly from a at the phase's first iteration to b at its

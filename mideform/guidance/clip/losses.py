@@ -1,44 +1,16 @@
-"""The four TextDeformer losses, as pure torch functions.
+"""CLIP's three TextDeformer terms as pure torch functions (the fourth, the identity regulariser,
+is the parameterisation's: ``optimize.losses``).
 
-    total = w_clip·clip + w_delta·delta_clip + α·identity + β·view_consistency
+    w_clip·clip + w_delta·delta_clip + β·view_consistency
 
 Embeddings are L2-normalised here (encoders return raw ones), as in the reference.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 import torch.nn.functional as F
 
-__all__ = ["LossTerm", "LOSS_TERMS", "LOSS_NAMES", "loss_weights", "clip_loss", "delta_clip_loss", "DELTA_EPS",
-           "identity_loss", "nearest_tokens", "view_consistency_loss"]
-
-
-@dataclass(frozen=True)
-class LossTerm:
-    """One term of the total loss: its name (in logs, summaries, tables and plots), the
-    ``DeformConfig`` field that weights it, and a short description."""
-
-    name: str
-    weight: str
-    description: str
-
-
-# The one declaration of the loss terms, in the order they are logged and plotted.
-LOSS_TERMS = (
-    LossTerm("clip", "w_clip", "CLIP: −cosine of the views to the prompt"),
-    LossTerm("delta_clip", "w_delta", "directional CLIP: −cosine of the image change to the text change"),
-    LossTerm("identity", "alpha", "identity regulariser: mean over the 9·m entries of (J − I)²"),
-    LossTerm("view_consistency", "beta", "view consistency of patch features across close views"),
-    LossTerm("sds", "w_sds", "score distillation: ½‖x − sg(x − g)‖²/B over the prompts (and IF stage II)"),
-)
-LOSS_NAMES = tuple(term.name for term in LOSS_TERMS)
-
-
-def loss_weights(config) -> dict[str, float]:
-    """{term name: its weight} read from a ``DeformConfig``."""
-    return {term.name: float(getattr(config, term.weight)) for term in LOSS_TERMS}
+__all__ = ["clip_loss", "delta_clip_loss", "DELTA_EPS", "nearest_tokens", "view_consistency_loss"]
 
 
 def clip_loss(image_emb: torch.Tensor, text_emb: torch.Tensor) -> torch.Tensor:
@@ -73,16 +45,6 @@ def delta_clip_loss(image_emb, source_emb, text_emb, base_text_emb, eps: float =
     # eps 0 is the reference's plain cosine; the floor of 1e-8 (the reference has none) keeps d = 0 finite
     cos = (d_img * d_txt).sum(-1) / torch.sqrt(d_img.square().sum(-1) + soft.square()).clamp_min(1e-8)
     return -cos.mean()
-
-
-def identity_loss(J: torch.Tensor) -> torch.Tensor:
-    """Mean over all 9·m entries of (J − I)², the reference's ``((J − I)**2).mean()``. J : (m,3,3) -> scalar.
-
-    The source's own J₀ = G V₀ = I − nnᵀ was mideform's target before: it measured no better
-    (demo "a cube", seeds 0–2: 38.4 / 37.7 / 39.5 % against 38.5 / 45.4 / 33.0 % with I), so the
-    reference's I is the only target. At the start the loss is 1/9, the normal columns' (nnᵀ)².
-    """
-    return (J - torch.eye(3, dtype=J.dtype, device=J.device)).square().mean()
 
 
 def nearest_tokens(uv: torch.Tensor, image_size: float, patch: int, stride: int, input_size: int,

@@ -28,9 +28,10 @@ from typing import Callable
 import torch
 import torch.nn.functional as F
 
+from .kind import CFG_FORMS
+
 __all__ = ["CFG_FORMS", "guided_noise", "timestep_bounds", "sds_gradient", "cascaded_condition", "sds_loss"]
 
-CFG_FORMS = ("standard", "gis")
 
 
 def guided_noise(eps_text: torch.Tensor, eps_uncond: torch.Tensor, scale: float, form: str = "standard") -> torch.Tensor:

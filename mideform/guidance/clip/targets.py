@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-__all__ = ["TargetError", "ImageTargets", "read_image", "read_image_targets", "target_labels"]
+__all__ = ["TargetError", "ImageTargets", "read_image", "read_image_targets"]
 
 
 class TargetError(ValueError):
@@ -54,10 +54,3 @@ def read_image_targets(cfg) -> ImageTargets:
     base = read_image(cfg.base_image, "--base-image") if cfg.base_image else None
     return ImageTargets(images, base)
 
-
-def target_labels(cfg) -> list[dict]:
-    """[{"prompt": text} or {"image": path}, with "weight"], in the order of ``prompt_weights``."""
-    labels = [{"prompt": p} for p in cfg.prompt] + [{"image": str(p)} for p in cfg.image_prompt]
-    for label, w in zip(labels, cfg.target_weights):
-        label["weight"] = round(w, 6)
-    return labels
