@@ -21,6 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 STAGE = re.compile(r"^\s+(\w+)\s+([\d.]+) ms")
 TOTAL = re.compile(r"^all losses: ([\d.]+) s per iteration")
 PEAK = re.compile(r"^peak memory \(max RSS\): (\d+) MiB")
+# a commit from before the stages were named for stages prints these: read as today's
+# (view consistency's visibility and token lookup, once a stage of its own, count as the guidance's)
+OLD_STAGES = {"poisson": "solve", "encoder_fwd": "guidance_fwd", "encoder_bwd": "guidance_bwd", "vc_features": "guidance_fwd"}
 
 
 def bench(code: Path, subdivisions: int, iters: int, extra: list[str]) -> dict:
@@ -36,7 +39,8 @@ def bench(code: Path, subdivisions: int, iters: int, extra: list[str]) -> dict:
         if m := TOTAL.match(line):
             times["total"], section = float(m.group(1)), "all"
         elif section == "all" and (m := STAGE.match(line)):
-            times[m.group(1)] = float(m.group(2)) / 1e3
+            stage = OLD_STAGES.get(m.group(1), m.group(1))
+            times[stage] = times.get(stage, 0.0) + float(m.group(2)) / 1e3
         elif m := PEAK.match(line):
             times["peak_mib"] = float(m.group(1))
         elif not line.strip():
@@ -72,7 +76,7 @@ def main():
           f"bench flags: {' '.join(args.extra) or '(none: the cpu preset)'}")
     for s in args.subdivisions:
         o, n = (results[w, s] for w in ("old", "new"))
-        keys = [k for k in o[0] if k != "peak_mib"]
+        keys = list(dict.fromkeys(k for x in (*o, *n) for k in x if k != "peak_mib"))
         print(f"\nicosphere({s}) ({20 * 4 ** s:,} faces)")
         print(f"  {'stage':<12} {'old s':>8} {'new s':>8} {'new/old':>8}")
         for k in keys:

@@ -1,7 +1,7 @@
 """``mideform`` command line: inspect, render, deform, apply, metrics, sweep, bench, demo.
 
 Parsing and dispatch only: each command calls one library function. The ``deform`` and
-``bench`` flags come from ``DeformConfig``'s declarations (``config.add_config_flags``).
+``bench`` flags come from ``DeformConfig``'s declarations (``flags.add_config_flags``).
 Bad input ends in one line on stderr (``mideform: error: …``) and exit status 2; Ctrl-C during
 ``deform`` writes a checkpoint and the outputs so far and exits with 130.
 """

@@ -174,6 +174,7 @@ def _collect() -> type:
             owner[f.name] = section.__name__
             collected.append((f.name, hints[f.name], dataclasses.field(default=f.default, metadata=f.metadata)))
     collected.sort(key=lambda item: item[0] == "preset")  # stable: preset last
+    PARAMETERIZATIONS.settings_read = GUIDANCES.settings_read = True
     cls = dataclasses.make_dataclass("DeformConfig", collected, bases=(_Methods,), frozen=True)
     cls.__module__, cls.__doc__ = __name__, ("Everything a deformation run depends on (written to ``config.json`` "
                                              "next to the result): ``RunSettings`` and the settings of each "

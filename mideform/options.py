@@ -74,11 +74,16 @@ class Registry:
     def __init__(self, what: str):
         self.what = what
         self._entries: dict[str, object] = {}
+        self.settings_read = False  # set once ``DeformConfig`` has collected the entries' settings
 
     def register(self, entry):
-        """Enter ``entry`` under ``entry.name`` (ValueError if the name is taken); returns it."""
+        """Enter ``entry`` under ``entry.name`` (ValueError if the name is taken, or if the entry
+        declares settings after ``DeformConfig`` was collected: they could not be set); returns it."""
         if entry.name in self._entries:
             raise ValueError(f"a {self.what} named {entry.name!r} is already registered")
+        if self.settings_read and getattr(entry, "settings", None) is not None:
+            raise ValueError(f"the {self.what} {entry.name!r} declares settings, but DeformConfig was collected "
+                             "already: enter it in a package module that mideform imports (docs/extending.md)")
         self._entries[entry.name] = entry
         return entry
 

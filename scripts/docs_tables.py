@@ -6,11 +6,11 @@ A generated table sits between two markers,
     …
     <!-- end: NAME -->
 
-and NAME says where it comes from: the settings declared in ``mideform/config.py`` (``options``,
+and NAME says where it comes from: the settings ``DeformConfig`` collects (``options``,
 ``presets``), the bundled model's ``mideform/weights/bundled.json`` (``retrieval``) or a result file
 in ``benchmarks/results/`` that a benchmark wrote (``quality``, ``object_edits``, ``scaling``,
 ``bridge``, ``paper_cost``, ``delta_softening``, ``reference_images``, ``determinism``,
-``self_intersecting``, ``near_radius``, ``local_steps``, ``gis_local_step``, ``param_speed``, ``sds_speed``, ``normals_spot``, ``mesh_walk``). Running a
+``self_intersecting``, ``near_radius``, ``local_steps``, ``gis_local_step``, ``param_speed``, ``sds_speed``, ``normals_spot``). Running a
 benchmark again and then this script updates the docs; ``tests/test_docs.py`` fails while a table is
 out of date. ``--check`` only reports the stale ones (exit 1).
 """

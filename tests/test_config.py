@@ -141,3 +141,16 @@ def test_config_imports_no_stage_but_the_registries():
     tree = ast.parse(Path(mideform.config.__file__).read_text())
     found = {("." * n.level) + (n.module or "") for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level}
     assert found <= {".", ".guidance.guidance", ".options", ".parameterization.parameterization", ".presets"}, found
+
+
+def test_reading_the_settings_loads_no_heavy_library():
+    """Importing config (as ``mideform --help`` does) reads every kind's settings without torch,
+    Mitsuba, libigl or scipy."""
+    import subprocess
+    import sys
+
+    code = ("import sys, mideform.config\n"
+            "print(sorted(m for m in ('torch', 'mitsuba', 'drjit', 'igl', 'scipy', 'open_clip') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "[]"

@@ -79,3 +79,19 @@ def test_the_registries_are_the_choices(image_mse):
 def test_a_name_is_registered_once(image_mse):
     with pytest.raises(ValueError, match="already registered"):
         register_guidance(image_mse)
+
+
+def test_settings_declared_after_the_config_was_collected_are_refused():
+    from dataclasses import dataclass
+
+    from mideform.options import option
+
+    @dataclass(frozen=True)
+    class Late:
+        late_weight: float = option(1.0, "a weight nothing could set")
+
+    kind = GuidanceKind(name="late", help="", prepare=_prepare, build=_build, settings=Late,
+                        terms=(LossTerm("late", "late_weight", ""),))
+    with pytest.raises(ValueError, match="declares settings, but DeformConfig was collected already"):
+        register_guidance(kind)
+    assert "late" not in GUIDANCES

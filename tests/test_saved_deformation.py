@@ -1,6 +1,6 @@
 """``mideform apply FILE.npz``: Geometry in Style's saved deformations applied in their frame,
 checked against numbers from their code on a closed cell; their format's refusals in one line;
-and λ's units, a run folder written before them replaying as it was made."""
+and a normals run replayed at its λ, in their units."""
 import json
 from pathlib import Path
 
@@ -104,9 +104,9 @@ def test_what_is_not_a_saved_normals_deformation_is_one_line(tmp_path, capsys, c
     assert not (tmp_path / "o.obj").exists()
 
 
-def test_a_run_folder_from_before_the_units_replays_as_it_was_made(tmp_path, capsys):
-    """A normals run whose config.json has no ``units`` was made with libigl's weights and the
-    minimiser: its λ 8 is λ 16 now. ``apply RUN --lambda L`` alone means --strength 1."""
+def test_a_normals_run_replays_at_its_lambda_in_their_units(tmp_path, capsys):
+    """``apply`` solves a normals run at its own λ (Geometry in Style's units, recorded in
+    config.json); ``apply RUN --lambda L`` alone means --strength 1."""
     V, F = icosphere(3)
     ball = tmp_path / "ball.obj"
     write_obj(ball, V, F)
@@ -115,18 +115,16 @@ def test_a_run_folder_from_before_the_units_replays_as_it_was_made(tmp_path, cap
     run_file = tmp_path / "r" / "config.json"
     meta = json.loads(run_file.read_text())
     assert meta["units"] == {"normals_lambda": "cot"}
-    del meta["units"], meta["config"]["normals_local_step"]
-    run_file.write_text(json.dumps(meta))
     assert main(["apply", str(tmp_path / "r"), "--strength", "1", "--out", str(tmp_path / "old.obj")]) == 0
-    assert "at λ 16" in capsys.readouterr().out
+    assert "at λ 8" in capsys.readouterr().out
     m = load_mesh(ball)
     V_unit, transform = normalize(m.V)
     P = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)["state"]["parameter"]
     with torch.no_grad():
-        by_hand = NormalsSolver(V_unit, m.F, 16.0, local_step="minimiser")(P.double()).numpy()
+        by_hand = NormalsSolver(V_unit, m.F, 8.0, local_step="minimiser")(P.double()).numpy()
     np.testing.assert_allclose(load_mesh(tmp_path / "old.obj").V_file, m.to_file_order(transform.invert(by_hand)),
                                atol=1e-5)
-    assert main(["apply", str(tmp_path / "r"), "--lambda", "16", "--out", str(tmp_path / "l.obj")]) == 0
+    assert main(["apply", str(tmp_path / "r"), "--lambda", "8", "--out", str(tmp_path / "l.obj")]) == 0
     np.testing.assert_allclose(load_mesh(tmp_path / "l.obj").V_file, load_mesh(tmp_path / "old.obj").V_file, atol=1e-9)
     capsys.readouterr()
     assert main(["apply", str(tmp_path / "r"), "--out", str(tmp_path / "none.obj")]) == 2

@@ -31,7 +31,7 @@ def time_iterations(V, F, cfg, prepared: dict, iters: int, device: str = "cpu") 
     for t in range(1, iters + 1):
         times = d.step(t).times
         for k, v in times.items():
-            sums[k] += v
+            sums[k] = sums.get(k, 0.0) + v  # a guidance's own stage name, too
         if vc_active(cfg, t):
             with_vc.append(sum(times.values()))
     wall = (time.perf_counter() - t0) / iters

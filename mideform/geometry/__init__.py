@@ -5,9 +5,18 @@ functions are pure. Reading and writing meshes is ``mideform.io``. ``normalizati
 re-exported here; ``jacobians``, ``poisson`` (which needs cholespy), ``normals`` (Geometry in
 Style's rotations and ARAP solve), ``shapes``, ``selection`` (--region, --anchors), ``symmetry``,
 ``orientation``, ``intersections`` (self-intersections, grouped), ``source_crossings`` (which are
-new, which the source's own), ``backoff`` and ``line_search`` (moving a result back off the new ones) and ``inspection`` (``mideform inspect``) are
-imported from their modules.
+new, which the source's own), ``backoff`` and ``line_search`` (moving a result back off the new
+ones), ``strength_domain`` (a strength per vertex or per face) and ``inspection`` (``mideform
+inspect``) are imported from their modules.
 """
-from .normalization import NormalizeTransform, normalize
-
 __all__ = ["NormalizeTransform", "normalize"]
+
+
+def __getattr__(name: str):
+    # normalization reads through mideform.io (libigl, scipy): only when asked for, so that the light
+    # modules here (strength_domain) cost nothing to import
+    if name in __all__:
+        from . import normalization
+
+        return getattr(normalization, name)
+    raise AttributeError(f"module 'mideform.geometry' has no attribute {name!r}")

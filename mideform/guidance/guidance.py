@@ -163,7 +163,7 @@ class GuidanceKind:
 
     def weighted(self, cfg) -> bool:
         """Whether any of its terms has a non-zero weight in ``cfg``."""
-        return any(float(getattr(cfg, t.weight, 0.0)) for t in self.terms)
+        return any(float(getattr(cfg, t.weight, 0.0) if isinstance(t.weight, str) else t.weight) for t in self.terms)
 
 
 GUIDANCES = Registry("guidance")

@@ -1,7 +1,7 @@
 """Where model weights come from: the local Hugging Face cache, and downloads only when allowed.
 
-Shared by the CLIP encoders' weights (``encoders.weights``) and the diffusion models
-(``diffusion_models``): the switch that allows downloads, the cache folder a message names, and a
+Shared by the CLIP encoders' weights (``clip.encoders.weights``) and the diffusion models
+(``diffusion.models``): the switch that allows downloads, the cache folder a message names, and a
 failure's first line for a one-line error.
 """
 from __future__ import annotations

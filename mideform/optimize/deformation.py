@@ -185,7 +185,7 @@ class Deformation:
             with torch.no_grad():
                 parameter.copy_(saved[0])
             self.optimizer.load_state_dict(saved[1])
-            return self._reject(t, values, clock, "gradient" if not grad_ok else "parameters", Vd)
+            return self._reject(t, values, clock, "gradient" if not grad_ok else "parameters", Vd, saved[0])
         return StepResult(t, values, dict(clock.times), False, self.lr_at(t), Vd, similarities, saved[0])
 
     def _backward(self, V: torch.Tensor, total: torch.Tensor, clock: Clock, zero: bool = True) -> None:
@@ -205,12 +205,13 @@ class Deformation:
         clock.charge("render_bwd", render_bwd)
         clock.charge("solve", end - t_V)
 
-    def _reject(self, t, values, clock, what, V=None) -> StepResult:
-        """A non-finite step: nothing is applied, the step size is halved."""
+    def _reject(self, t, values, clock, what, V=None, parameter=None) -> StepResult:
+        """A non-finite step: nothing is applied, the step size is halved (V, parameter: the mesh the
+        losses were computed on and the parameter it was solved from, when they were finite)."""
         self.rollbacks += 1
         self.lr *= 0.5  # step() gives the optimiser lr_at(t) from the next iteration on
         values = dict(values, rejected=what)
-        return StepResult(t, values, dict(clock.times), True, self.lr_at(t), V)
+        return StepResult(t, values, dict(clock.times), True, self.lr_at(t), V, parameter=parameter)
 
     # --- state for checkpoints ---------------------------------------------------------------------
     def state_dict(self) -> dict:

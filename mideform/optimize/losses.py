@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import torch
 
-from ..guidance.guidance import GUIDANCES, LossTerm
+from ..guidance.guidance import GUIDANCES, LossTerm, guidance_parts
 
 __all__ = ["IDENTITY", "identity_loss", "loss_terms", "loss_names", "loss_weights"]
 
@@ -32,6 +32,7 @@ def loss_names() -> tuple[str, ...]:
 
 
 def loss_weights(config) -> dict[str, float]:
-    """{term name: its weight} read from a ``DeformConfig`` (a term's weight is the setting it names,
-    or a number)."""
-    return {t.name: float(getattr(config, t.weight) if isinstance(t.weight, str) else t.weight) for t in loss_terms()}
+    """{term name: its weight} for the terms of ``config``'s run (its guidances' and the identity),
+    read from a ``DeformConfig`` (a term's weight is the setting it names, or a number)."""
+    terms = [t for kind in guidance_parts(config) for t in kind.terms] + [IDENTITY]
+    return {t.name: float(getattr(config, t.weight) if isinstance(t.weight, str) else t.weight) for t in terms}

@@ -59,10 +59,6 @@ def _read_run(run_dir: Path):
     try:
         meta = json.loads((run_dir / RUN_FILE).read_text())
         known = {k: v for k, v in meta["config"].items() if k in DeformConfig.__dataclass_fields__}
-        if known.get("param") == "normals" and "units" not in meta:
-            # written before λ took Geometry in Style's units: libigl's weights, ½(cot α + cot β), and the
-            # minimiser, the one step there was; the same energy is λ × 2 in their units
-            known.update(normals_lambda=2.0 * float(known.get("normals_lambda", 8.0)), normals_local_step="minimiser")
         cfg = DeformConfig(**known)
     except FileNotFoundError:
         raise RunError(f"{run_dir}: no {RUN_FILE}; give the folder of a mideform deform run") from None
@@ -96,7 +92,7 @@ def apply_run(run_dir, strengths, out, *, figures: bool = True, allow_intersecti
     with ``figures``, ``<stem>_strip.png`` (the meshes left to right in correspondence colours).
     allow_intersections : write each strength as asked even where it adds self-intersections.
     lam : for a ``--param normals`` run, the λ to solve its normals at, in Geometry in Style's units
-    (None: the run's own; a run folder written before those units replays as it was made).
+    (None: the run's own).
     local_step : for a ``--param normals`` run, "gis" or "minimiser" (None: the run's own).
     Returns {"parameterization": {"kind", and "lambda" for normals}, "outputs": [paths], "strengths": asked, "written": per strength the lowest strength
     written anywhere (lowered where it added self-intersections), "intersections": per strength

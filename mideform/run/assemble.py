@@ -46,6 +46,10 @@ def assemble(V, F, config, prepared: dict, constraints: Constraints | None = Non
     imaging = ImageFormation(V, F, **kw)
     source_imaging = ImageFormation(V, F, **kw)  # the source in scenes of its own: its positions go in once
     source_imaging.set_positions(framed(parameterization.V0, config.recentre))
-    parts = [kind.build(prepared[kind.name], config, len(V), name, precision) for kind in guidance_parts(config)]
+    kinds = guidance_parts(config)
+    missing = [k.name for k in kinds if k.name not in prepared]
+    if missing:
+        raise ValueError(f"assemble: nothing prepared for the guidance {', '.join(missing)}; pass prepare_guidance(config)")
+    parts = [kind.build(prepared[kind.name], config, len(V), name, precision) for kind in kinds]
     guidance = parts[0] if len(parts) == 1 else Combined(*parts)
     return Deformation(parameterization, imaging, source_imaging, guidance, config, name, precision)

@@ -26,7 +26,7 @@ class RunError(ValueError):
 
 def run_identity(cfg: DeformConfig, mesh_label: str) -> dict:
     """What ``config.json`` holds: the version, the mesh, the settings, and the units its numbers are in
-    (λ of the normals in Geometry in Style's, cot α + cot β; a folder without ``units`` predates them)."""
+    (λ of the normals in Geometry in Style's, cot α + cot β)."""
     return {"mideform": __version__, "mesh": mesh_label, "config": cfg.to_dict(), "units": {"normals_lambda": "cot"}}
 
 
@@ -52,7 +52,10 @@ def prepare_out(out: Path, identity: dict, resume: bool) -> bool:
             diff.insert(0, "mesh")
         if diff:
             raise RunError(f"--resume: the run in {out} has other settings ({', '.join(diff)}); use the same ones or another --out")
-        return (out / CHECKPOINT).is_file()
+        if (out / CHECKPOINT).is_file():
+            read_checkpoint(out)  # another format: one line now, before any model is loaded
+            return True
+        return False
     return False
 
 
@@ -67,7 +70,7 @@ def read_checkpoint(out: Path, device="cpu") -> dict:
     ckpt = torch.load(out / CHECKPOINT, weights_only=True, map_location=device)
     if ckpt.get("format") != CHECKPOINT_FORMAT:
         raise RunError(f"{out / CHECKPOINT}: written by an earlier mideform (checkpoint format {ckpt.get('format')}, "
-                       f"this one reads {CHECKPOINT_FORMAT}); run again into another --out")
+                       f"this one reads {CHECKPOINT_FORMAT}); delete the folder or give another --out")
     return ckpt
 
 

@@ -2,8 +2,7 @@
 
 ``read_image_targets(config)`` reads ``--image-prompt`` and ``--base-image`` files (PNG or JPEG)
 into (3,H,W) float tensors in [0, 1] (sRGB, as the encoder takes renders); a file that is not a
-readable image raises ``TargetError`` with one line. ``target_labels`` names each target in the
-summary.
+readable image raises ``TargetError`` with one line.
 """
 from __future__ import annotations
 

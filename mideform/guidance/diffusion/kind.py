@@ -6,12 +6,10 @@ from dataclasses import dataclass
 
 from ...options import ConfigError, option
 from ..guidance import GuidanceKind, LossTerm, register_guidance
-from .models import OFFLOAD, DiffusionError, parse_spec
+from .models import CFG_FORMS, OFFLOAD, DiffusionError, parse_spec
 from .weight_schedule import stage_weight_schedule
 
-__all__ = ["SdsSettings", "SDS", "CFG_FORMS"]
-
-CFG_FORMS = ("standard", "gis")  # classifier-free guidance's two forms (score_distillation.guided_noise)
+__all__ = ["SdsSettings", "SDS"]
 
 
 @dataclass(frozen=True)

@@ -25,8 +25,9 @@ from pathlib import Path
 from ..hub import ALLOW_DOWNLOAD_ENV, downloads_allowed, first_line, hub_cache_dir
 
 OFFLOAD = ("none", "model", "sequential")  # accelerate's CPU offload of the weights: none, per model, per layer
+CFG_FORMS = ("standard", "gis")  # classifier-free guidance's two forms (score_distillation.guided_noise)
 
-__all__ = ["DiffusionError", "ModelSpec", "parse_spec", "resolve_folder", "check_folder", "KINDS", "OFFLOAD"]
+__all__ = ["DiffusionError", "ModelSpec", "parse_spec", "resolve_folder", "check_folder", "KINDS", "OFFLOAD", "CFG_FORMS"]
 
 # kind -> (pipeline class in model_index.json, the UNet's in_channels, what it is)
 KINDS = {

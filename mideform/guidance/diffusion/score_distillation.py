@@ -28,7 +28,7 @@ from typing import Callable
 import torch
 import torch.nn.functional as F
 
-from .kind import CFG_FORMS
+from .models import CFG_FORMS
 
 __all__ = ["CFG_FORMS", "guided_noise", "timestep_bounds", "sds_gradient", "cascaded_condition", "sds_loss"]
 

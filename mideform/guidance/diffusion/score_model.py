@@ -1,7 +1,7 @@
 """A loaded diffusion model as score distillation uses it: its UNet's noise prediction, its noise
 schedule, and for Stable Diffusion the VAE that takes a render into its latent space.
 
-``load_score_model(spec, device)`` checks the folder (``diffusion_models``), then loads the UNet
+``load_score_model(spec, device)`` checks the folder (``models``), then loads the UNet
 (fp16 on CUDA, fp32 on the CPU), a ``DDPMScheduler`` made ``from_config`` of the pipeline's own
 (Stable Diffusion folders ship PNDM; score distillation needs only ᾱ and ``add_noise``) and the
 VAE. Text encoders are not loaded here: prompts are encoded once by ``prompt_embeddings``.
