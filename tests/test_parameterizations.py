@@ -23,7 +23,8 @@ def test_every_kind_starts_at_the_source_and_replays_its_own_mesh(ball, kind):
         assert np.abs(p.vertices().numpy() - V).max() < 1e-3  # iteration 0 is the source (to float32 and gis' turn)
         p.parameter.add_(0.05 * torch.randn(p.parameter.shape, generator=torch.Generator().manual_seed(0)))
         moved = p.vertices().double().numpy()
-    assert np.array_equal(p.vertices_at(p.parameter, 0.0), np.asarray(V, dtype=np.float64)) or kind != "normals"
+    if kind == "normals":  # every rotation the identity: the source itself, not its solve
+        assert np.array_equal(p.vertices_at(p.parameter, 0.0), np.asarray(V, dtype=np.float64))
     assert np.abs(p.vertices_at(p.parameter, 0.0) - V).max() < 1e-6
     assert np.abs(p.vertices_at(p.parameter, 1.0) - moved).max() < 1e-4
     n = len(F) if p.strength_domain is PER_FACE else len(V)

@@ -127,6 +127,10 @@ class LossTerm:
     weight: str | float
     description: str
 
+    def weight_in(self, config) -> float:
+        """Its weight in a ``DeformConfig``: the setting it names, or its number."""
+        return float(getattr(config, self.weight) if isinstance(self.weight, str) else self.weight)
+
 
 @dataclass(frozen=True)
 class GuidanceKind:
@@ -163,7 +167,7 @@ class GuidanceKind:
 
     def weighted(self, cfg) -> bool:
         """Whether any of its terms has a non-zero weight in ``cfg``."""
-        return any(float(getattr(cfg, t.weight, 0.0) if isinstance(t.weight, str) else t.weight) for t in self.terms)
+        return any(t.weight_in(cfg) for t in self.terms)
 
 
 GUIDANCES = Registry("guidance")

@@ -35,4 +35,4 @@ def loss_weights(config) -> dict[str, float]:
     """{term name: its weight} for the terms of ``config``'s run (its guidances' and the identity),
     read from a ``DeformConfig`` (a term's weight is the setting it names, or a number)."""
     terms = [t for kind in guidance_parts(config) for t in kind.terms] + [IDENTITY]
-    return {t.name: float(getattr(config, t.weight) if isinstance(t.weight, str) else t.weight) for t in terms}
+    return {t.name: t.weight_in(config) for t in terms}

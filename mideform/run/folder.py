@@ -30,8 +30,9 @@ def run_identity(cfg: DeformConfig, mesh_label: str) -> dict:
     return {"mideform": __version__, "mesh": mesh_label, "config": cfg.to_dict(), "units": {"normals_lambda": "cot"}}
 
 
-def prepare_out(out: Path, identity: dict, resume: bool) -> bool:
-    """Check the folder; return True if a checkpoint there should be resumed."""
+def prepare_out(out: Path, identity: dict, resume: bool, device="cpu") -> dict | None:
+    """Check the folder; return its checkpoint (``read_checkpoint``, its tensors on ``device``) if it
+    should be resumed, else None."""
     run_file = out / RUN_FILE
     if out.exists() and not out.is_dir():
         raise RunError(f"--out {out} is a file; give a folder")
@@ -52,11 +53,9 @@ def prepare_out(out: Path, identity: dict, resume: bool) -> bool:
             diff.insert(0, "mesh")
         if diff:
             raise RunError(f"--resume: the run in {out} has other settings ({', '.join(diff)}); use the same ones or another --out")
-        if (out / CHECKPOINT).is_file():
-            read_checkpoint(out)  # another format: one line now, before any model is loaded
-            return True
-        return False
-    return False
+        # read now: another format is one line before any model is loaded
+        return read_checkpoint(out, device) if (out / CHECKPOINT).is_file() else None
+    return None
 
 
 _RESUMABLE_CHANGES = ("device", "deterministic", "allow_intersections")

@@ -11,6 +11,7 @@ import json
 import sys
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -84,6 +85,11 @@ class _Run:
     wall: float = 0.0
     source_pairs: dict = field(default_factory=dict)  # {obj: the source's own crossing pairs as written}, found once
 
+    @cached_property
+    def kept_best(self) -> tuple[str, ...]:
+        """The losses whose lowest mesh is kept: each guidance's ``keep_best``, then ``BEST``."""
+        return (*(n for kind in guidance_parts(self.cfg) for n in kind.keep_best), *BEST)
+
 
 # --- the run ------------------------------------------------------------------------------------------
 def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out="out", *, preset: str = "cpu",
@@ -119,7 +125,7 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
                           "encoder_precision": guidance_precision(cfg.precision, device)}
     V_unit, transform = normalize(loaded.V, up=cfg.up)
     constraints = constraints_for(cfg, loaded, transform)  # bad --region/--anchors/--symmetry: before any output
-    do_resume = prepare_out(out, identity, resume)
+    ckpt = prepare_out(out, identity, resume, device)  # the checkpoint to resume (resumable elsewhere), or None
     # each guidance loads and checks what it needs (a missing model: one line), before any output
     prepared = prepare_guidance(cfg, device, encoder=encoder, explicit=explicit)
     if cfg.device == "auto":  # after every check of the input: a refused run prints only its error
@@ -135,8 +141,7 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         cfg = type(cfg)(**dict(cfg.to_dict(), scene=str(out / "scene.xml")))
     deformation = assemble(V_unit, loaded.F, cfg, prepared, constraints, device=device)
     run = _Run(out, cfg, loaded, transform, deformation)
-    if do_resume:
-        ckpt = read_checkpoint(out, deformation.device)  # resumable elsewhere
+    if ckpt is not None:
         run.deformation.load_state_dict(ckpt["state"])
         run.done, run.wall, run.best = int(ckpt["iterations_done"]), float(ckpt["wall_s"]), ckpt["best"]
         run.snapshots = _read_snapshots(run)
@@ -167,7 +172,7 @@ def _absolute_paths(cfg: DeformConfig) -> DeformConfig:
 
 def _loop(run: _Run, log_path: Path, progress: bool) -> None:
     """Iterations ``run.done`` … ``iters − 1``: one step, one log line, snapshots and checkpoints."""
-    cfg, t_begin, wall_before = run.cfg, time.perf_counter(), run.wall
+    cfg, t_begin, wall_before, names = run.cfg, time.perf_counter(), run.wall, loss_names()
     bar = tqdm(range(run.done, cfg.iters), initial=run.done, total=cfg.iters, disable=not progress,
                desc="deform", unit="it", dynamic_ncols=True)
     try:
@@ -185,7 +190,7 @@ def _loop(run: _Run, log_path: Path, progress: bool) -> None:
                 run.wall = wall_before + time.perf_counter() - t_begin
                 if step.rolled_back:
                     tqdm.write(f"iteration {t}: non-finite {step.losses['rejected']}; step undone, lr -> {step.lr:g}")
-                bar.set_postfix({k: f"{step.losses[k]:.3f}" for k in loss_names() if k in step.losses}
+                bar.set_postfix({k: f"{step.losses[k]:.3f}" for k in names if k in step.losses}
                                 | {"s/it": f"{sum(step.times.values()):.2f}"})
                 if run.done % cfg.snapshot_every == 0 or run.done == cfg.iters:
                     _snapshot(run)
@@ -206,7 +211,7 @@ def _target_labels(cfg) -> list[dict]:
 
 def _keep_best(run: _Run, step) -> None:
     """Remember the vertices of the lowest finite losses so far: each guidance's ``keep_best`` and the total."""
-    for name in (*(n for kind in guidance_parts(run.cfg) for n in kind.keep_best), *BEST):
+    for name in run.kept_best:
         loss = step.losses.get(name)
         if step.vertices is None or loss is None or not np.isfinite(loss):
             continue
