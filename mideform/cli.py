@@ -22,6 +22,7 @@ __all__ = ["main", "parser"]
 def _user_errors():
     """Exception types whose message is meant for the user (imported lazily: they pull in heavy modules)."""
     from .evaluate.sweep import ManifestError
+    from .geometry.isotropic_remeshing import RemeshError
     from .geometry.normals import NormalsError
     from .geometry.selection import SelectionError
     from .geometry.symmetry import SymmetryError
@@ -34,7 +35,7 @@ def _user_errors():
 
     own = tuple(e for kind in GUIDANCES.entries() if kind.errors is not None for e in kind.errors())
     return (MeshError, ConfigError, SceneError, RunError, BackendError, ManifestError, WriteError,
-            SelectionError, SymmetryError, NormalsError, *own)
+            SelectionError, SymmetryError, NormalsError, RemeshError, *own)
 
 
 DEMO_PROMPT = "a tall sphere"

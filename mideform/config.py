@@ -26,7 +26,7 @@ from pathlib import Path
 from . import guidance as _guidance_package  # noqa: F401  (enters the shipped guidances in GUIDANCES)
 from . import parameterization as _parameterization_package  # noqa: F401  (and the parameterisations)
 from .guidance.guidance import GUIDANCES
-from .options import ConfigError, allowed_text, option, value_ok
+from .options import ConfigError, allowed_text, option, schedule, value_ok
 from .parameterization.parameterization import PARAMETERIZATIONS
 from .presets import PRESET_USES, PRESETS
 
@@ -47,7 +47,8 @@ class RunSettings:
     prompt_weights: tuple[float, ...] = option((), "weights of the targets, the text prompts then the images, "
                                                    "comma-separated (none: equal)", low=0)
     region: str | None = option(None, "only this part deforms: a vertex index file (.txt or .npy, 0-based, the "
-                                      "input's order) or box:xmin,ymin,zmin,xmax,ymax,zmax in the input's coordinates")
+                                      "input's order), a .npy boolean mask of the file's vertices, or "
+                                      "box:xmin,ymin,zmin,xmax,ymax,zmax in the input's coordinates")
     anchors: str | None = option(None, "vertices held in place (hard constraints): an index file or box:…, the formats of region")
     symmetry: str | None = option(None, "keep the deformation mirror-symmetric about the bounding-box centre plane "
                                         "normal to this axis of the input", choices=("x", "y", "z"))
@@ -112,6 +113,13 @@ class RunSettings:
                                  "projection matrix rounds it (36.9°, 53.1° or 90°)", choices=("uniform", "reference"))
     snapshot_every: int = option(50, "write a snapshot mesh every N iterations", low=1)
     checkpoint_every: int = option(25, "write a checkpoint every N iterations", low=1)
+    remesh: int = option(0, "remesh the deformed mesh every N iterations and once after the last (Botsch–Kobbelt "
+                            "isotropic remeshing, as RADmesh does; only inside the region, with one), the remeshed mesh becoming "
+                            "the new rest shape (0: never)", low=0)
+    remesh_length: str = option("1.7>1.3:10; 1.3>1:5", "target edge length of each remesh, as factors of the "
+                                "source's mean edge length: RADmesh's schedule from>to:remeshes; … (a ramp per "
+                                "piece, the last value held), or one factor")
+    remesh_iters: int = option(2, "remeshing passes of each remesh (RADmesh's n_iters)", low=1)
     preset: str = option("cpu", "named settings under the others (the presets table of docs/options.md)", choices=tuple(PRESETS))
 
 
@@ -144,6 +152,16 @@ class _Methods:
             raise ConfigError("base_image: it describes the source for an image target; give --image-prompt too")
         if self.fov_min > self.fov_max:
             raise ConfigError(f"fov_min={self.fov_min:g} > fov_max={self.fov_max:g}: give the smaller value first")
+        try:
+            lengths = schedule(self.remesh_length)
+        except ValueError as exc:
+            raise ConfigError(f"--remesh-length {self.remesh_length}: {exc}") from None
+        if min(lengths.values) <= 0:
+            raise ConfigError(f"--remesh-length {self.remesh_length}: lengths are factors of the source's mean edge "
+                              "length; give factors > 0")
+        if self.remesh and self.symmetry:
+            raise ConfigError(f"--symmetry {self.symmetry} with --remesh {self.remesh}: a remeshed mesh has no mirror "
+                              "pairs to keep; drop one of them")
         for kind in (PARAMETERIZATIONS[self.param], GUIDANCES[self.guidance]):
             if kind.check is not None:
                 kind.check(self)
@@ -169,9 +187,11 @@ def _collect() -> type:
     for section in sections:
         hints = typing.get_type_hints(section)
         for f in fields(section):
+            if f.name in owner and _inherited(section, f.name, owner[f.name]):
+                continue  # a kind whose settings extend another's shares them
             if f.name in owner:
-                raise TypeError(f"setting {f.name!r} is declared by both {owner[f.name]} and {section.__name__}")
-            owner[f.name] = section.__name__
+                raise TypeError(f"setting {f.name!r} is declared by both {owner[f.name].__name__} and {section.__name__}")
+            owner[f.name] = section
             collected.append((f.name, hints[f.name], dataclasses.field(default=f.default, metadata=f.metadata)))
     collected.sort(key=lambda item: item[0] == "preset")  # stable: preset last
     PARAMETERIZATIONS.settings_read = GUIDANCES.settings_read = True
@@ -180,6 +200,11 @@ def _collect() -> type:
                                              "next to the result): ``RunSettings`` and the settings of each "
                                              "registered guidance and parameterisation.")
     return cls
+
+
+def _inherited(section: type, name: str, first: type) -> bool:
+    """Whether ``section`` has setting ``name`` from ``first``, a class it extends."""
+    return issubclass(section, first) and name in {f.name for f in fields(first)}
 
 
 DeformConfig = _collect()

@@ -10,9 +10,10 @@ imports a stage: every stage may import it.
 from __future__ import annotations
 
 import math
-from dataclasses import field
+from dataclasses import dataclass, field
+from typing import Callable
 
-__all__ = ["ConfigError", "option", "allowed_text", "value_ok", "Registry"]
+__all__ = ["ConfigError", "option", "allowed_text", "value_ok", "Registry", "LossTerm", "schedule"]
 
 
 class ConfigError(ValueError):
@@ -111,3 +112,63 @@ class Registry:
 
     def __repr__(self) -> str:
         return f"Registry({self.what!r}: {', '.join(self._entries)})"
+
+
+@dataclass(frozen=True)
+class LossTerm:
+    """One term of the total loss: its name (in logs, summaries, tables and plots), the
+    ``DeformConfig`` setting that weights it (or a number, for a part with no settings of its
+    own), and a short description. A guidance declares its terms (``GuidanceKind.terms``), and so
+    does a parameterisation with a regulariser of its own (``ParameterizationKind.terms``)."""
+
+    name: str
+    weight: str | float
+    description: str
+
+    def weight_in(self, config) -> float:
+        """Its weight in a ``DeformConfig``: the setting it names, or its number."""
+        return float(getattr(config, self.weight) if isinstance(self.weight, str) else self.weight)
+
+
+def schedule(spec) -> "Callable[[int], float]":
+    """A value over a count from the schedule strings of Geometry in Style and RADmesh (the same parser,
+    their ``thad.py`` and ``misc_helpers.py``): step t (0-based) -> float, e.g. a loss weight per
+    iteration or RADmesh's remesh length per remesh (``schedule_values`` lists a schedule's numbers).
+
+    "0.3" is constant; "a>b:n" ramps linearly from a at the phase's first iteration to b at its
+    n-th; "a:n" holds a for n iterations; phases are separated by ";" and the last value holds
+    after the last phase. "0.0>0.2:1000; 0.2>0.3:750" is 0 → 0.2 over iterations 1–1000 (their
+    count, from 1), 0.2 → 0.3 over 1001–1750, then 0.3, as their ``thad.py`` reads it. A number is
+    a constant. Raises ValueError for text of another form.
+    """
+    if isinstance(spec, (int, float)):
+        value = float(spec)
+        return lambda t: value
+    phases, start = [], 0
+    for part in (p.strip() for p in str(spec).split(";") if p.strip()):
+        values, _, count = part.partition(":")
+        a, _, b = values.partition(">")
+        try:
+            a, b = float(a), float(b) if b else float(a)
+            n = int(count) if count else None
+        except ValueError:
+            raise ValueError(f"{spec!r}: a schedule is 'A', 'A>B:N' or 'A:N' phases separated by ';'") from None
+        if n is None and b != a:
+            raise ValueError(f"{spec!r}: a ramp 'A>B' needs its length, 'A>B:N'")
+        if n is not None and n < 1:
+            raise ValueError(f"{spec!r}: a phase lasts at least 1 iteration")
+        phases.append((start, n, a, b))
+        if n is None:
+            break
+        start += n
+    if not phases:
+        raise ValueError(f"{spec!r}: an empty schedule")
+
+    def weight(t: int) -> float:
+        for first, n, a, b in phases:
+            if n is None or t < first + n:
+                return b if n is None or n == 1 else a + (b - a) * (t - first) / (n - 1)  # n = 1: its end, as thad's
+        return phases[-1][3]
+
+    weight.values = tuple(v for _, _, a, b in phases for v in (a, b))
+    return weight

@@ -73,6 +73,18 @@ def vertex_run(tmp_path, V, F):
     return path, torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
 
 
+@pytest.fixture
+def sphere_obj(tmp_path):
+    """tmp_path/sphere.obj: a level-2 icosphere (162 vertices, 320 faces)."""
+    from mideform.geometry.shapes import icosphere
+    from mideform.io import write_obj
+
+    V, F = icosphere(2)
+    path = tmp_path / "sphere.obj"
+    write_obj(path, V, F)
+    return path
+
+
 def interrupt_at(monkeypatch, iteration: int):
     """Make every run stop with Ctrl-C when it reaches ``iteration`` (0-based); returns a function
     that undoes it, for the resume that follows."""

@@ -66,7 +66,8 @@ def _other_value(f):
         v = min(default + 0.25, m["high"]) if m["high"] is not None and default + 0.25 > m["high"] else default + 0.25
         v = 0.5 if v == default else v
     else:
-        v = "a cube" if f.name in ("prompt", "base_prompt") else "bundled" if f.name == "encoder" else "scene.xml"
+        v = ("a cube" if f.name in ("prompt", "base_prompt") else "bundled" if f.name == "encoder" else
+             "1.5>1:3" if f.name == "remesh_length" else "scene.xml")
     return v, ["--" + f.name.replace("_", "-") + "=" + str(v)]  # '=': a value may start with '-' (--up=-y)
 
 

@@ -65,6 +65,22 @@ def test_anchors_from_an_index_file_hold_in_the_files_vertex_order(tmp_path, bal
         assert d.max() > 1e-4 * diagonal(src.V_file)
 
 
+def test_a_boolean_npy_mask_selects_as_its_index_file(ball, tmp_path):
+    """RADmesh saves a selection as a boolean mask of the file's vertices: the same vertices as the
+    index file of its True entries (before, a mask's True and False read as the indices 1 and 0)."""
+    from mideform.geometry.selection import SelectionError, select_vertices
+
+    src = load_mesh(ball)
+    mask = src.V_file[:, 1] > 0.5
+    np.save(tmp_path / "mask.npy", mask)
+    np.save(tmp_path / "indices.npy", np.flatnonzero(mask))
+    by_mask = select_vertices(str(tmp_path / "mask.npy"), src)
+    assert np.array_equal(by_mask, select_vertices(str(tmp_path / "indices.npy"), src)) and by_mask.sum() > 2
+    np.save(tmp_path / "short.npy", mask[:-1])
+    with pytest.raises(SelectionError, match="boolean mask of .* entries; the mesh has"):
+        select_vertices(str(tmp_path / "short.npy"), src)
+
+
 def test_anchors_and_a_region_combine(tmp_path, ball):
     src = load_mesh(ball)
     top = int(np.argmax(src.V_file[:, 1]))

@@ -16,7 +16,6 @@ from torch.overrides import TorchFunctionMode
 from mideform.cli import main
 from mideform.config import resolve_config
 from mideform.geometry.shapes import icosphere
-from mideform.io.writers import write_obj
 from mideform.guidance.clip.encoders import load_encoder
 from mideform.guidance import precision
 from mideform.guidance.precision import cpu_has_bf16, guidance_precision
@@ -85,14 +84,6 @@ def test_cpu_has_bf16_reads_the_kernels_flags(tmp_path):
     assert not cpu_has_bf16(str(tmp_path / "plain")) and not cpu_has_bf16(str(tmp_path / "missing"))
     assert cpu_has_bf16(str(tmp_path / "bf16")) and cpu_has_bf16(str(tmp_path / "amx"))
     assert cpu_has_bf16() == (torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())  # as torch sees it
-
-
-@pytest.fixture
-def sphere_obj(tmp_path):
-    V, F = icosphere(2)
-    path = tmp_path / "sphere.obj"
-    write_obj(path, V, F)
-    return path
 
 
 @pytest.mark.skipif(HAS_CUDA, reason="this machine has CUDA")

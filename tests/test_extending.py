@@ -69,7 +69,7 @@ def test_a_third_guidance_registered_in_a_test_drives_a_run(tmp_path, image_mse)
 
 
 def test_the_registries_are_the_choices(image_mse):
-    assert "image-mse" in GUIDANCES and list(PARAMETERIZATIONS) == ["jacobians", "vertices", "normals"]
+    assert "image-mse" in GUIDANCES and list(PARAMETERIZATIONS) == ["jacobians", "vertices", "normals", "normals-scale"]
     assert resolve_config("tiny", guidance="image-mse", image_prompt="x.png").guidance == "image-mse"
     GUIDANCES.unregister("image-mse")
     with pytest.raises(ConfigError, match="guidance='image-mse': must be one of 'clip', 'sds'"):

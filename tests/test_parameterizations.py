@@ -23,7 +23,7 @@ def test_every_kind_starts_at_the_source_and_replays_its_own_mesh(ball, kind):
         assert np.abs(p.vertices().numpy() - V).max() < 1e-3  # iteration 0 is the source (to float32 and gis' turn)
         p.parameter.add_(0.05 * torch.randn(p.parameter.shape, generator=torch.Generator().manual_seed(0)))
         moved = p.vertices().double().numpy()
-    if kind == "normals":  # every rotation the identity: the source itself, not its solve
+    if kind.startswith("normals"):  # every rotation the identity: the source itself, not its solve
         assert np.array_equal(p.vertices_at(p.parameter, 0.0), np.asarray(V, dtype=np.float64))
     assert np.abs(p.vertices_at(p.parameter, 0.0) - V).max() < 1e-6
     assert np.abs(p.vertices_at(p.parameter, 1.0) - moved).max() < 1e-4
@@ -35,7 +35,7 @@ def test_every_kind_starts_at_the_source_and_replays_its_own_mesh(ball, kind):
 
 def test_the_domains_are_the_kinds_own():
     domains = {k: build_parameterization(k, *icosphere(0)).strength_domain for k in PARAMETERIZATIONS}
-    assert domains == {"jacobians": PER_FACE, "vertices": PER_VERTEX, "normals": PER_VERTEX}
+    assert domains == {"jacobians": PER_FACE, "vertices": PER_VERTEX, "normals": PER_VERTEX, "normals-scale": PER_VERTEX}
 
 
 def test_a_kinds_settings_come_from_the_config_and_others_are_refused(ball):

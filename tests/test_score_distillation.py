@@ -22,7 +22,7 @@ from mideform.guidance.diffusion.models import DiffusionError, check_folder, par
 from mideform.guidance.diffusion.prompt_embeddings import prompt_embeddings
 from mideform.guidance.diffusion.score_distillation import cascaded_condition, sds_gradient
 from mideform.guidance.diffusion.score_model import load_score_model
-from mideform.guidance.diffusion.weight_schedule import stage_weight_schedule
+from mideform.options import schedule
 
 
 
@@ -279,7 +279,7 @@ def test_the_geometry_in_style_preset():
         ("normals", 8.0, "sds", "if", 2500, 0.002, 2)
     assert (c.w_sds, c.alpha, c.w_clip, c.beta, c.guidance_scale, c.cfg_form, c.views, c.res) == \
         (100.0, 0.0, 0.0, 0.0, 100.0, "gis", 8, 512)
-    assert stage_weight_schedule(c.stage2_weight)(999) == pytest.approx(0.2)
+    assert schedule(c.stage2_weight)(999) == pytest.approx(0.2)
     assert (c.dist_max, c.elev_beta, c.fov_min, c.fov_max, c.fov, c.background, c.guidance_res, c.normals_centring,
             c.light, c.scene, c.tone, c.recentre, c.t_min, c.t_max) == \
         (3.0, 1.0, 60.0, 60.0, "reference", "white", 224, "rescale", "cosine", "reference", "linear", True, 0.02, 0.98)

@@ -2,7 +2,7 @@
 hand computation (a stand-in noise predictor in the UNet's place), both CFG forms, the timestep bounds,
 the loss, the stage weights' schedule strings and the view words.
 
-These import only ``score_distillation``, ``weight_schedule`` and ``guidance.view_suffix``, none of
+These import only ``score_distillation``, ``options.schedule`` and ``guidance.view_suffix``, none of
 which imports diffusers or transformers, so they run without the [diffusion] extra;
 ``test_the_maths_passes_without_the_diffusion_extra`` runs this file where it cannot be imported.
 The model tests (the tiny IF and Stable Diffusion pipelines) are in test_score_distillation.py."""
@@ -19,7 +19,7 @@ import torch.nn.functional as F
 from mideform.guidance.diffusion.guidance import view_suffix
 from mideform.guidance.diffusion.score_distillation import (CFG_FORMS, cascaded_condition, guided_noise, sds_gradient,
                                                             sds_loss, timestep_bounds)
-from mideform.guidance.diffusion.weight_schedule import stage_weight_schedule
+from mideform.options import schedule
 
 ALPHAS_CUMPROD = torch.cumprod(1 - torch.linspace(1e-4, 0.02, 1000), 0)  # DDPM's linear schedule
 
@@ -128,13 +128,13 @@ def test_view_words():
 
 
 def test_the_stage_two_schedule():
-    w = stage_weight_schedule("0.0>0.2:1000; 0.2>0.3:750")
+    w = schedule("0.0>0.2:1000; 0.2>0.3:750")
     assert w(0) == 0.0 and w(999) == pytest.approx(0.2) and w(1749) == pytest.approx(0.3) and w(5000) == 0.3
     assert w(499) == pytest.approx(0.2 * 499 / 999)
-    assert stage_weight_schedule(0.25)(123) == 0.25 and stage_weight_schedule("0.3")(7) == 0.3
+    assert schedule(0.25)(123) == 0.25 and schedule("0.3")(7) == 0.3
     for bad in ("0.1>0.2", "x", "0.1:0"):
         with pytest.raises(ValueError):
-            stage_weight_schedule(bad)
+            schedule(bad)
 
 
 # --- without the [diffusion] extra ----------------------------------------------------------------------

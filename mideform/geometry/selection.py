@@ -1,7 +1,8 @@
 """Vertex selections a user gives by file or box: ``--region`` and ``--anchors``.
 
 A selection is a file of vertex indices (text with one 0-based index per line, or ``.npy``), in
-the input file's vertex order, or ``box:xmin,ymin,zmin,xmax,ymax,zmax`` in the input's own
+the input file's vertex order, a ``.npy`` boolean mask with one entry per vertex of the file (as
+RADmesh saves its selections), or ``box:xmin,ymin,zmin,xmax,ymax,zmax`` in the input's own
 coordinates. ``select_vertices`` turns one into an (n,) bool mask over a ``LoadedMesh``'s kept
 vertices; ``region_constraint`` turns a region into the vertices held fixed. Bad input raises
 ``SelectionError`` with one line.
@@ -19,7 +20,7 @@ class SelectionError(ValueError):
     """A vertex selection that cannot be used: one line saying what is wrong and what to do."""
 
 
-def _read_indices(path: Path, flag: str) -> np.ndarray:
+def _read_indices(path: Path, flag: str, n_file: int) -> np.ndarray:
     if not path.is_file():
         raise SelectionError(f"{flag} {path}: no such file; give a vertex index file (.txt or .npy) "
                              "or box:xmin,ymin,zmin,xmax,ymax,zmax")
@@ -33,6 +34,11 @@ def _read_indices(path: Path, flag: str) -> np.ndarray:
         raise SelectionError(f"{flag} {path}: not a list of vertex indices (one integer per line, or an "
                              ".npy integer array)") from None
     idx = np.asarray(idx).reshape(-1)
+    if idx.dtype == bool:  # a mask, one entry per vertex of the file (RADmesh saves its selections so)
+        if idx.size != n_file:
+            raise SelectionError(f"{flag} {path}: a boolean mask of {idx.size} entries; the mesh has {n_file} vertices "
+                                 "(give one entry per vertex of the file, or vertex indices)")
+        return np.flatnonzero(idx)
     if idx.size and not (np.issubdtype(idx.dtype, np.integer) or np.all(np.mod(idx, 1) == 0)):
         raise SelectionError(f"{flag} {path}: vertex indices must be integers")
     return idx.astype(np.int64)
@@ -61,7 +67,7 @@ def select_vertices(spec: str, loaded, flag: str = "--region") -> np.ndarray:
     if spec.startswith("box:"):
         box = _parse_box(spec, flag)
         return np.all((loaded.V >= box[:3]) & (loaded.V <= box[3:]), axis=1)
-    idx = _read_indices(Path(spec), flag)
+    idx = _read_indices(Path(spec), flag, n_file)
     bad = idx[(idx < 0) | (idx >= n_file)]
     if bad.size:
         raise SelectionError(f"{flag} {spec}: vertex index {int(bad[0])} is out of range; the mesh has "

@@ -18,7 +18,7 @@ import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable, Protocol
 
-from ..options import Registry
+from ..options import LossTerm, Registry  # noqa: F401  (LossTerm: a guidance declares its terms with it)
 
 if TYPE_CHECKING:
     import torch
@@ -115,21 +115,6 @@ class Combined:
 
     def describe(self) -> dict:
         return {"kind": "combined", "parts": [p.describe() for p in self.parts]}
-
-
-@dataclass(frozen=True)
-class LossTerm:
-    """One term of the total loss: its name (in logs, summaries, tables and plots), the
-    ``DeformConfig`` setting that weights it (or a number, for a guidance with no settings of its
-    own), and a short description."""
-
-    name: str
-    weight: str | float
-    description: str
-
-    def weight_in(self, config) -> float:
-        """Its weight in a ``DeformConfig``: the setting it names, or its number."""
-        return float(getattr(config, self.weight) if isinstance(self.weight, str) else self.weight)
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,8 @@ user input raises ``MeshError`` with one line that says what is wrong and what t
 are only ever read, outputs are written atomically. One module per concept: ``mesh`` (loading),
 ``obj_off`` and ``ply`` (the readers), ``gltf`` (glTF and GLB, read by ``gltf_read`` and written
 back into the input's own file by ``gltf_write``, both on what ``gltf_format`` defines), ``report`` (defects), ``writers``, ``obj_template`` (an OBJ written like its
-input) and ``errors``.
+input), ``remeshed_writers`` (a remeshed result, new triangles, in its input's format; its glTF
+document by ``remeshed_gltf``) and ``errors``.
 """
 from .errors import MeshError
 from .mesh import LoadedMesh, load_mesh, mesh_from_arrays

@@ -1,8 +1,8 @@
 """Reading a glTF 2.0 file (``.glb``, ``.gltf``) into a ``GltfSource``: what ``load_mesh`` reads.
 
-The container, buffers, scene nodes and their transforms, accessors (sparse and quantised too),
-primitives as triangles, and the weld by exact position; ``mideform.io.gltf`` says what is read
-and what is refused.
+The container, buffers, scene nodes and their transforms, accessors (sparse and quantised too), primitives
+as triangles, and the weld by exact position; ``mideform.io.gltf`` says what is read and what is refused.
+``accessor`` and ``primitive_triangles`` also serve ``remeshed_gltf``, which reads a source's UVs and colours.
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from .errors import MeshError
 from .gltf_format import (COMPONENT, COMPRESSION, FAN, GLB_BIN, GLB_JSON, GLB_MAGIC, NORMALIZED_MAX, NOT_TRIANGLES,
                           REEXPORT, STRIP, TRIANGLES, WIDTH, Block, GltfSource, transform)
 
-__all__ = ["read_gltf"]
+__all__ = ["read_gltf", "accessor", "primitive_triangles"]
 
 
 def read_gltf(path: Path, data: bytes, label: str) -> GltfSource:
@@ -95,7 +95,7 @@ class _Parts:
             raise MeshError(f"{label}: {what} has no POSITION attribute: the file is damaged; {REEXPORT}")
         key = (node_index, int(attributes["POSITION"]))
         if key not in self.blocks:
-            P = _accessor(doc, buffers, key[1], label, f"the POSITION of {what}")
+            P = accessor(doc, buffers, key[1], label, f"the POSITION of {what}")
             if P.shape[1] != 3:
                 raise MeshError(f"{label}: the POSITION of {what} is not VEC3: the file is damaged; {REEXPORT}")
             self.blocks[key] = Block(node_index, key[1], self.n, len(P), world)
@@ -104,12 +104,12 @@ class _Parts:
         block = self.blocks[key]
         normal = attributes.get("NORMAL")
         if normal is not None and (node_index, int(normal)) not in self.normals:
-            N = _accessor(doc, buffers, int(normal), label, f"the NORMAL of {what}")
+            N = accessor(doc, buffers, int(normal), label, f"the NORMAL of {what}")
             if N.shape != (block.count, 3):
                 raise MeshError(f"{label}: the NORMAL of {what} has {N.shape[0]} VEC{N.shape[1]} values for "
                                 f"{block.count} positions: the file is damaged; {REEXPORT}")
             self.normals[(node_index, int(normal))] = (list(self.blocks).index(key), N.astype(np.float64))
-        T = _primitive_triangles(doc, buffers, prim, mode, block.count, what, label)
+        T = primitive_triangles(doc, buffers, prim, mode, block.count, what, label)
         if np.linalg.det(world[:3, :3]) < 0:  # a mirror turns the file's triangles inside out
             T = T[:, [0, 2, 1]]
         self.F.append(T + block.start)
@@ -300,7 +300,7 @@ def _check_transform(world: np.ndarray, where: str, label: str) -> None:
                         "positions back in its frame; fix the scale and re-export")
 
 
-def _accessor(doc: dict, buffers: list, index, label: str, what: str) -> np.ndarray:
+def accessor(doc: dict, buffers: list, index, label: str, what: str) -> np.ndarray:
     """Accessor ``index`` as a (count, width) array: float64 where normalised, else its own type."""
     acc = _item(doc, "accessors", index, label)
     count, width = int(acc["count"]), WIDTH.get(acc.get("type"))
@@ -356,7 +356,7 @@ def _view_rows(doc, buffers, view_index, offset, count, width, dtype, label, wha
                       strides=(stride, dtype.itemsize)).copy()
 
 
-def _primitive_triangles(doc, buffers, prim, mode, n_verts, what, label) -> np.ndarray:
+def primitive_triangles(doc, buffers, prim, mode, n_verts, what, label) -> np.ndarray:
     """(m,3) int64 triangles of a primitive, indexing its own vertices; strips and fans as the spec's
     triangles (those that repeat a vertex, strip restarts, dropped)."""
     if "indices" in prim:
@@ -364,7 +364,7 @@ def _primitive_triangles(doc, buffers, prim, mode, n_verts, what, label) -> np.n
         if acc.get("componentType") not in (5121, 5123, 5125) or acc.get("type") != "SCALAR":
             raise MeshError(f"{label}: the indices of {what} are not unsigned integer scalars: the file is "
                             f"damaged; {REEXPORT}")
-        idx = _accessor(doc, buffers, prim["indices"], label, f"the indices of {what}")[:, 0].astype(np.int64)
+        idx = accessor(doc, buffers, prim["indices"], label, f"the indices of {what}")[:, 0].astype(np.int64)
     else:
         idx = np.arange(n_verts, dtype=np.int64)
     bad = int((idx >= n_verts).sum())

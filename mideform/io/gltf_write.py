@@ -1,5 +1,8 @@
 """Writing a result back into its glTF input: new positions and normals in the input's own
 document and buffers (``mideform.io.gltf`` says what is kept byte for byte).
+
+``normal_sums`` (area-weighted vertex normals), ``free_name`` and ``copy_beside`` (a written
+document's file names) also serve ``remeshed_gltf``, which writes a new document for a new mesh.
 """
 from __future__ import annotations
 
@@ -15,7 +18,7 @@ from .atomic import atomic_write_bytes
 from .errors import MeshError
 from .gltf_format import FLOAT, GLB_BIN, GLB_JSON, GLB_MAGIC, Block, GltfSource, transform
 
-__all__ = ["write_gltf_like", "gltf_written"]
+__all__ = ["write_gltf_like", "gltf_written", "normal_sums", "free_name", "copy_beside"]
 
 
 def write_gltf_like(path, source: GltfSource, V_file) -> None:
@@ -43,7 +46,7 @@ def write_gltf_like(path, source: GltfSource, V_file) -> None:
     for b in source.blocks:
         local = transform(np.linalg.inv(b.world), P[b.start : b.start + b.count]).astype("<f4")
         positions[(b.node, b.accessor)] = out.vec3(b.accessor, "POSITION", local)
-    sums = _normal_sums(P, source.F_split)
+    sums = normal_sums(P, source.F_split)
     normals = {key: out.vec3(key[1], "NORMAL", _new_normals(source.blocks[i], N, sums, source.split_to_file))
                for key, (i, N) in source.normals.items()}
     drawn: set[int] = set()
@@ -79,7 +82,7 @@ def gltf_written(source: GltfSource, V_file) -> np.ndarray:
     return back[first]
 
 
-def _normal_sums(P: np.ndarray, F: np.ndarray) -> np.ndarray:
+def normal_sums(P: np.ndarray, F: np.ndarray) -> np.ndarray:
     """(n,3): at each vertex, the sum of its faces' cross products (area-weighted normals)."""
     N = np.cross(P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]])
     S = np.zeros_like(P)
@@ -184,14 +187,14 @@ class _Output:
             if i == 0:
                 buffer.pop("uri", None)
                 if not glb:
-                    buffer["uri"] = _free_name(doc, f"{path.stem}.bin")
+                    buffer["uri"] = free_name(doc, f"{path.stem}.bin")
                     atomic_write_bytes(path.parent / buffer["uri"], bytes(self.buffers[0]))
             elif uri is not None and not uri.startswith("data:"):
-                buffer["uri"] = _copy_beside(uri, source_dir, path.parent, self.buffers[i])
+                buffer["uri"] = copy_beside(uri, source_dir, path.parent, self.buffers[i])
         for image in doc.get("images") or []:
             uri = image.get("uri")
             if uri is not None and not uri.startswith("data:"):
-                image["uri"] = _copy_beside(uri, source_dir, path.parent)
+                image["uri"] = copy_beside(uri, source_dir, path.parent)
         text = json.dumps(doc, ensure_ascii=False, separators=(",", ":") if glb else None, indent=None if glb else 2)
         if not glb:
             atomic_write_bytes(path, (text + "\n").encode("utf-8"))
@@ -216,7 +219,7 @@ def _count_views(node, counts: dict) -> None:
             _count_views(v, counts)
 
 
-def _free_name(doc: dict, name: str) -> str:
+def free_name(doc: dict, name: str) -> str:
     """``name``, or ``<stem>_<k><suffix>`` where another buffer or image of ``doc`` already uses it."""
     taken = {x.get("uri") for x in (doc.get("buffers") or [])[1:] + (doc.get("images") or [])}
     stem, suffix, k = Path(name).stem, Path(name).suffix, 1
@@ -225,7 +228,7 @@ def _free_name(doc: dict, name: str) -> str:
     return name
 
 
-def _copy_beside(uri: str, source_dir: Path, out_dir: Path, data: bytes | None = None) -> str:
+def copy_beside(uri: str, source_dir: Path, out_dir: Path, data: bytes | None = None) -> str:
     """Copy the file ``uri`` names (relative to ``source_dir``) to the same place under ``out_dir`` (its
     name only when it lies outside ``source_dir``), once; returns the uri to write. A missing file is left
     to be missing, as in the input."""

@@ -7,6 +7,7 @@ objects and smoothing groups. Deformation keeps the connectivity, so all of that
 x y z kept) and ``vn`` (recomputed for the new shape), so a textured mesh comes out textured.
 ``material_files`` lists the ``.mtl`` files and the images they name, to copy next to the result.
 libigl's OBJ writer cannot do this (it writes positions and triangles only), hence this module.
+``obj_index`` reads an index token of ``f`` lines (``remeshed_writers`` reads faces with it too).
 """
 from __future__ import annotations
 
@@ -18,10 +19,10 @@ import numpy as np
 from .atomic import atomic_write_bytes
 from .errors import MeshError
 
-__all__ = ["write_obj_like", "material_files"]
+__all__ = ["write_obj_like", "material_files", "obj_index"]
 
 
-def _index(token: str, count: int) -> int | None:
+def obj_index(token: str, count: int) -> int | None:
     """A 0-based index from an OBJ index token (1-based, or negative: relative to ``count`` so far)."""
     if not token:
         return None
@@ -76,7 +77,7 @@ def _corner_normals(lines, V, F) -> dict[int, np.ndarray]:
                 fields = corner.split("/")
                 if len(fields) < 3 or not fields[2]:
                     continue
-                v, vn = _index(fields[0], n_v), _index(fields[2], n_vn)
+                v, vn = obj_index(fields[0], n_v), obj_index(fields[2], n_vn)
                 if v is not None and vn is not None and 0 <= v < len(V):
                     sums[vn] = sums.get(vn, 0.0) + vertex_normals[v]
     out = {}

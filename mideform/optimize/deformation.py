@@ -77,7 +77,8 @@ class Deformation:
         self.cfg = config
         self.device_name, self.device, self.precision = device, torch.device(device), precision
         self.parameterization, self.imaging, self.source_imaging, self.guidance = parameterization, imaging, source_imaging, guidance
-        self.V0 = parameterization.V0
+        self.V0 = parameterization.V0  # the rest shape (the source, until a remesh rebases the run)
+        self.source = parameterization.V0  # the source, always
         self.source_extent = _half_size(self.V0)
         self.renderer = imaging.renderer  # the deformed mesh's scene (visibility, previews)
         self._V0_seen = self._framed(self.V0)
@@ -125,6 +126,9 @@ class Deformation:
         rendered = RenderedViews(self.imaging.encoder_input(renders), views, sources, visibility, pass_index)
         terms = g.terms(rendered, clock)
         terms["identity"] = identity_loss(J)
+        own = getattr(self.parameterization, "terms", None)  # a parameterisation's own regularisers
+        if own is not None:
+            terms.update(own())
         return terms
 
     @torch.no_grad()
@@ -212,6 +216,17 @@ class Deformation:
         self.lr *= 0.5  # step() gives the optimiser lr_at(t) from the next iteration on
         values = dict(values, rejected=what)
         return StepResult(t, values, dict(clock.times), True, self.lr_at(t), V, parameter=parameter)
+
+    def rebase(self, parameterization, imaging, guidance, optimizer_state: dict | None = None) -> None:
+        """Go on from a new rest shape (a remesh): its parameterisation (the parameter at its identity),
+        image formation and guidance; Adam's state given moved onto it (``run.rebase.moved_state``),
+        else fresh. The source's own views, the step size and the count of rolled-back steps stay."""
+        self.parameterization, self.imaging, self.guidance = parameterization, imaging, guidance
+        self.V0 = parameterization.V0
+        self.renderer = imaging.renderer
+        self.optimizer = torch.optim.Adam([parameterization.parameter], lr=self.cfg.lr)
+        if optimizer_state is not None:
+            self.optimizer.load_state_dict(optimizer_state)
 
     # --- state for checkpoints ---------------------------------------------------------------------
     def state_dict(self) -> dict:

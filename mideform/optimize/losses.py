@@ -3,13 +3,15 @@
     total = Σ_terms weight·term,  the identity term α·mean((J − I)²)
 
 The terms are declared where they are computed: each guidance's in its ``GuidanceKind.terms``,
-the identity regulariser here (it is the parameterisation's, added by the deformation).
+a parameterisation's own regularisers in its ``ParameterizationKind.terms``, the identity
+regulariser here (every parameterisation's, added by the deformation).
 """
 from __future__ import annotations
 
 import torch
 
 from ..guidance.guidance import GUIDANCES, LossTerm, guidance_parts
+from ..parameterization.parameterization import PARAMETERIZATIONS
 
 __all__ = ["IDENTITY", "identity_loss", "loss_terms", "loss_names", "loss_weights"]
 
@@ -23,8 +25,10 @@ def identity_loss(J: torch.Tensor) -> torch.Tensor:
 
 
 def loss_terms() -> tuple[LossTerm, ...]:
-    """Every term a run can log: each registered guidance's, in the registry's order, then the identity."""
-    return tuple(t for kind in GUIDANCES.entries() for t in kind.terms) + (IDENTITY,)
+    """Every term a run can log: each registered guidance's, in the registry's order, the identity,
+    then each parameterisation's own."""
+    return (tuple(t for kind in GUIDANCES.entries() for t in kind.terms) + (IDENTITY,)
+            + tuple(t for kind in PARAMETERIZATIONS.entries() for t in kind.terms))
 
 
 def loss_names() -> tuple[str, ...]:
@@ -34,5 +38,5 @@ def loss_names() -> tuple[str, ...]:
 def loss_weights(config) -> dict[str, float]:
     """{term name: its weight} for the terms of ``config``'s run (its guidances' and the identity),
     read from a ``DeformConfig`` (a term's weight is the setting it names, or a number)."""
-    terms = [t for kind in guidance_parts(config) for t in kind.terms] + [IDENTITY]
+    terms = [t for kind in guidance_parts(config) for t in kind.terms] + [IDENTITY, *PARAMETERIZATIONS[config.param].terms]
     return {t.name: t.weight_in(config) for t in terms}

@@ -65,6 +65,8 @@ class ParameterizationKind:
     settings : a frozen dataclass of its settings (fields of ``DeformConfig``), or None.
     check : cfg -> None, raising ``ConfigError`` for its settings that do not go together with
         the run's (run when it is the run's ``param``).
+    terms : the ``LossTerm``s of its own regularisers, which its objects compute in ``terms()``
+        ({name: scalar tensor}), beside the identity term every kind has.
     """
 
     name: str
@@ -72,6 +74,7 @@ class ParameterizationKind:
     build: Callable[..., Parameterization]
     settings: type | None = None
     check: Callable[[Any], None] | None = None
+    terms: tuple = ()
 
 
 PARAMETERIZATIONS = Registry("parameterisation")

@@ -31,6 +31,7 @@ from ..io.gltf import GLTF_EXTENSIONS
 from .outputs import copy_materials, result_name, untangled, write_result_mesh, written_source_pairs
 from .folder import CHECKPOINT, RUN_FILE, RunError, read_checkpoint
 from .loop import load_input
+from .segments import LastSegment, is_new_topology, write_rest_mesh
 
 __all__ = ["apply_run", "parse_strengths", "strength_paths"]
 
@@ -66,7 +67,8 @@ def _read_run(run_dir: Path):
         raise RunError(f"{run_dir / RUN_FILE}: unreadable; give the folder of a mideform deform run") from None
     if not (run_dir / CHECKPOINT).is_file():
         raise RunError(f"{run_dir}: no {CHECKPOINT}; the run has not finished an iteration")
-    state = read_checkpoint(run_dir)["state"]  # a GPU run's too, on the CPU
+    ckpt = read_checkpoint(run_dir)  # a GPU run's too, on the CPU
+    state = ckpt["state"]
     mesh = Path(meta.get("mesh", ""))
     if mesh.is_file():
         loaded, _ = load_input(mesh)
@@ -74,7 +76,7 @@ def _read_run(run_dir: Path):
         loaded = load_mesh(run_dir / "source_colors.ply")
     else:
         raise RunError(f"{run_dir}: the input mesh {mesh} is gone and the run has no source_colors.ply")
-    return cfg, state["parameter"], loaded
+    return cfg, state["parameter"], loaded, ckpt.get("remeshing")
 
 
 def _signed(record: dict, sign: float) -> dict:
@@ -101,13 +103,16 @@ def apply_run(run_dir, strengths, out, *, figures: bool = True, allow_intersecti
     run_dir, out = Path(run_dir), Path(out)
     if out.is_dir():
         raise ConfigError(f"--out {out} is a folder; give a mesh file name such as {out / 'result.obj'}")
-    cfg, parameter, loaded = _read_run(run_dir)
+    cfg, parameter, loaded, remeshed = _read_run(run_dir)
+    if remeshed is not None and min(strengths) < 0:
+        raise ConfigError(f"--strength {min(strengths):g}: {run_dir} was remeshed during its run; a strength below 0 "
+                          "has no mesh to go back past its last rest shape (give strengths >= 0)")
     if lam is not None:
-        if cfg.param != "normals":
+        if "normals_lambda" not in settings_of(cfg.param, cfg):
             raise ConfigError(f"--lambda {lam:g}: only a --param normals run has a λ; {run_dir} is a --param {cfg.param} run")
         if not (np.isfinite(lam) and lam >= 0):
             raise ConfigError(f"--lambda {lam}: give a finite weight >= 0 (the run's own: {cfg.normals_lambda:g})")
-    if local_step is not None and cfg.param != "normals":
+    if local_step is not None and "normals_local_step" not in settings_of(cfg.param, cfg):
         raise ConfigError(f"--normals-local-step {local_step}: only a --param normals run has one; {run_dir} is a "
                           f"--param {cfg.param} run")
     wanted = Path(result_name(loaded)).suffix
@@ -119,6 +124,9 @@ def apply_run(run_dir, strengths, out, *, figures: bool = True, allow_intersecti
         own["normals_lambda"] = lam
     if local_step is not None:
         own["normals_local_step"] = local_step
+    if remeshed is not None:
+        return _apply_last_segment(LastSegment(cfg, remeshed, parameter, own), loaded, V_unit, transform, strengths, out,
+                                   figures, allow_intersections, run_dir)
     parameterization = build_parameterization(cfg.param, V_unit, loaded.F, constraints_for(cfg, loaded, transform), **own)
     if parameter.shape != parameterization.parameter.shape:
         raise RunError(f"{run_dir}: the checkpoint does not fit the mesh {loaded.path} (was it changed?)")
@@ -151,3 +159,43 @@ def apply_run(run_dir, strengths, out, *, figures: bool = True, allow_intersecti
         save_png(strip, snapshot_strip(color_renderer(V_unit, loaded.F, res=192), meshes))
     return {"parameterization": parameterization.report(), "outputs": [str(p) for p in paths], "strengths": list(strengths), "written": written,
             "intersections": records, "solve_s": times, "strip": None if strip is None else str(strip)}
+
+
+def _apply_last_segment(segment: LastSegment, loaded, V_unit, transform, strengths, out, figures, allow,
+                        run_dir) -> dict:
+    """``apply_run`` for a remeshed run: each strength from its last rest (0) to its result (1), on the
+    result's triangles (``segments.LastSegment``)."""
+    if not segment.fits():
+        raise RunError(f"{run_dir}: the checkpoint's parameter does not fit its rest shape (a damaged run folder?)")
+    paths, times, meshes, written, records = strength_paths(out, strengths), [], [], [], []
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rest = segment.out_rest
+    for s, path in zip(strengths, paths):
+        t0 = time.perf_counter()
+        V = segment.vertices_at(s)
+        times.append(time.perf_counter() - t0)
+        record = None
+        if s != 0.0:
+            V, record = segment.untangled(s, transform, allow)
+            s = record["s"]
+        written.append(s)
+        records.append(record)
+        meshes.append(V)
+        if is_new_topology(rest):
+            write_rest_mesh(path, loaded, transform, rest, V)
+        else:
+            write_result_mesh(path, loaded, loaded.to_file_order(transform.invert(V)))
+    copy_materials(out.parent, loaded)
+    strip = None
+    if figures and len(strengths) > 1:
+        from .figures import Renderer, COLOR_SCENE, snapshot_strip
+        from ..render.previews import save_png
+        from .segments import source_colours
+
+        strip = out.with_name(f"{out.stem}_strip.png")
+        colours = source_colours(rest, V_unit, loaded.F)
+        r = Renderer(meshes[0], rest.F, scene=COLOR_SCENE, res=192, spp=16, vertex_colors=colours)
+        save_png(strip, snapshot_strip(r, meshes))
+    return {"parameterization": segment.parameterization.report(), "outputs": [str(p) for p in paths],
+            "strengths": list(strengths), "written": written, "intersections": records, "solve_s": times,
+            "strip": None if strip is None else str(strip)}

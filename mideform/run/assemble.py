@@ -15,7 +15,7 @@ from ..render.backend import resolve_device
 from ..render.cameras import framed
 from ..render.formation import ImageFormation
 
-__all__ = ["assemble", "prepare_guidance"]
+__all__ = ["assemble", "segment_parts", "prepare_guidance"]
 
 
 def prepare_guidance(config, device: str = "cpu", **given) -> dict:
@@ -39,17 +39,26 @@ def assemble(V, F, config, prepared: dict, constraints: Constraints | None = Non
     """
     name = device or resolve_device(config.device)[0]
     precision = guidance_precision(config.precision, name)
-    parameterization = build_parameterization(config.param, V, F, constraints, name,
-                                              **settings_of(config.param, config))
-    kw = dict(scene=config.scene, res=config.res, spp=config.spp, sppp=config.sppp, device=name,
-              background=config.background, tone=config.tone)
-    imaging = ImageFormation(V, F, **kw)
-    source_imaging = ImageFormation(V, F, **kw)  # the source in scenes of its own: its positions go in once
+    parameterization, imaging, guidance = segment_parts(V, F, config, prepared, constraints, name, precision)
+    source_imaging = ImageFormation(V, F, **scene_settings(config, name))  # the source's own scenes: positions go in once
     source_imaging.set_positions(framed(parameterization.V0, config.recentre))
+    return Deformation(parameterization, imaging, source_imaging, guidance, config, name, precision)
+
+
+def segment_parts(V, F, config, prepared: dict, constraints: Constraints | None, device: str, precision: str):
+    """What deforms one rest shape (V (n,3), F (m,3)): (parameterisation, image formation, guidance),
+    built for a run's start and again on each remeshed rest (``Deformation.rebase``)."""
+    parameterization = build_parameterization(config.param, V, F, constraints, device,
+                                              **settings_of(config.param, config))
+    imaging = ImageFormation(V, F, **scene_settings(config, device))
     kinds = guidance_parts(config)
     missing = [k.name for k in kinds if k.name not in prepared]
     if missing:
         raise ValueError(f"assemble: nothing prepared for the guidance {', '.join(missing)}; pass prepare_guidance(config)")
-    parts = [kind.build(prepared[kind.name], config, len(V), name, precision) for kind in kinds]
-    guidance = parts[0] if len(parts) == 1 else Combined(*parts)
-    return Deformation(parameterization, imaging, source_imaging, guidance, config, name, precision)
+    parts = [kind.build(prepared[kind.name], config, len(V), device, precision) for kind in kinds]
+    return parameterization, imaging, parts[0] if len(parts) == 1 else Combined(*parts)
+
+
+def scene_settings(config, device: str) -> dict:
+    return dict(scene=config.scene, res=config.res, spp=config.spp, sppp=config.sppp, device=device,
+                background=config.background, tone=config.tone)

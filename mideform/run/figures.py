@@ -50,23 +50,28 @@ def turntable_gif(r: Renderer, V, path, frames: int = 24, elevation: float = 20.
     atomic_write_bytes(path, buf.getvalue())
 
 
-def side_by_side(r: Renderer, V_source, V_result, azimuths=(30.0, 210.0), same_frame: bool = False) -> np.ndarray:
+def side_by_side(r: Renderer, V_source, V_result, azimuths=(30.0, 210.0), same_frame: bool = False,
+                 r_result: Renderer | None = None) -> np.ndarray:
     """(H, W, 3) uint8: source | result from each azimuth, in correspondence colours.
 
     same_frame : one camera for both, framing the larger (shows what stayed in place, e.g. anchors);
-    else each mesh fills its own tile.
+    else each mesh fills its own tile. r_result : the result's renderer when its triangles are not
+    the source's (a remeshed run).
     """
+    r_result = r_result or r
     both = np.vstack([np.asarray(V_source), np.asarray(V_result)])
     tiles = []
     for a in azimuths:
         cams = [_camera(both, a)] * 2 if same_frame else [_camera(V_source, a), _camera(V_result, a)]
-        tiles += [_render(r, V_source, cams[0]), _render(r, V_result, cams[1])]
+        tiles += [_render(r, V_source, cams[0]), _render(r_result, V_result, cams[1])]
     return np.concatenate(tiles, axis=1)
 
 
 def snapshot_strip(r: Renderer, snapshots: list, azimuth: float = 30.0) -> np.ndarray:
-    """(H, W, 3) uint8: each snapshot's vertices (unit frame) left to right, same colours."""
-    return np.concatenate([_render(r, V, _camera(V, azimuth)) for V in snapshots], axis=1)
+    """(H, W, 3) uint8: each snapshot's vertices (unit frame) left to right, same colours; a snapshot
+    may be a (renderer, V) pair, for one on other triangles."""
+    return np.concatenate([_render(*(snap if isinstance(snap, tuple) else (r, snap)), _camera(
+        snap[1] if isinstance(snap, tuple) else snap, azimuth)) for snap in snapshots], axis=1)
 
 
 def loss_curves(log_rows: list[dict], path) -> None:
@@ -92,14 +97,24 @@ def loss_curves(log_rows: list[dict], path) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def write_figures(out, V_source, V_result, F, snapshots: list, log_rows: list[dict], res: int = 256) -> dict:
-    """All pictures of a run into ``out/figures``; returns {name: path}."""
+def write_figures(out, V_source, V_result, F, snapshots: list, log_rows: list[dict], res: int = 256,
+                  result: tuple | None = None) -> dict:
+    """All pictures of a run into ``out/figures``; returns {name: path}.
+
+    V_source (n,3), F: the source; snapshots : [V (n,3)] on its triangles, or [(V, F', colours (n',3))]
+    on others; result : (F', colours) when the result's triangles are not the source's (else F)."""
     out = Path(out) / "figures"
     r = color_renderer(V_source, F, res=res)
+
+    def on_own(V, F_own, colours):
+        return Renderer(V, F_own, scene=COLOR_SCENE, res=res, spp=16, vertex_colors=colours)
+
+    r_result = r if result is None else on_own(V_result, *result)
+    strip = [snap if not isinstance(snap, tuple) else (on_own(*snap), snap[0]) for snap in snapshots]
     paths = {"turntable": out / "turntable.gif", "side_by_side": out / "side_by_side.png",
              "snapshots": out / "snapshots.png", "losses": out / "losses.png"}
-    turntable_gif(r, V_result, paths["turntable"])
-    save_png(paths["side_by_side"], side_by_side(r, V_source, V_result))
-    save_png(paths["snapshots"], snapshot_strip(r, [V_source] + list(snapshots)))
+    turntable_gif(r_result, V_result, paths["turntable"])
+    save_png(paths["side_by_side"], side_by_side(r, V_source, V_result, r_result=r_result))
+    save_png(paths["snapshots"], snapshot_strip(r, [V_source] + strip))
     loss_curves(log_rows, paths["losses"])
     return paths

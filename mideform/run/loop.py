@@ -29,8 +29,12 @@ from ..guidance.guidance import guidance_parts
 from ..parameterization.constraints import constraints_for
 from ..guidance.precision import guidance_precision
 from ..optimize.deformation import STAGES, Deformation
-from .assemble import assemble, prepare_guidance
-from .folder import (CHECKPOINT, CHECKPOINT_FORMAT, RUN_FILE, RunError, prepare_out, read_checkpoint, read_log,
+from .assemble import assemble, prepare_guidance, segment_parts
+from .segments import (Remeshing, is_new_topology, is_source, remesh_now, renderer_for, rest_from_tensors, rest_tensors,
+                       untangle_on, write_remeshed_outputs, write_rest_mesh, write_segment_figures)
+from .rebase import rest_crossings
+from .snapshots import in_input_frame, read_snapshots, write_snapshot
+from .folder import (CHECKPOINT, CHECKPOINT_FORMAT, RUN_FILE, RunError, prepare_out, read_log,
                      run_identity, write_log)
 from .outputs import backoff_note, untangled, write_json, written_source_pairs, write_mesh_outputs, write_result_mesh
 from ..render.backend import VARIANTS, make_deterministic, peak_memory_mib, resolve_device
@@ -84,6 +88,13 @@ class _Run:
     done: int = 0
     wall: float = 0.0
     source_pairs: dict = field(default_factory=dict)  # {obj: the source's own crossing pairs as written}, found once
+    remeshing: Remeshing | None = None  # --remesh: the rest shape and the segments so far
+    prepared: dict = field(default_factory=dict)  # what each guidance loaded (a rebase builds its guidance again)
+
+    @property
+    def source_V(self) -> np.ndarray:
+        """(n,3) float64 the source in the unit frame (the first rest)."""
+        return self.deformation.source.double().cpu().numpy()
 
     @cached_property
     def kept_best(self) -> tuple[str, ...]:
@@ -125,6 +136,8 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
                           "encoder_precision": guidance_precision(cfg.precision, device)}
     V_unit, transform = normalize(loaded.V, up=cfg.up)
     constraints = constraints_for(cfg, loaded, transform)  # bad --region/--anchors/--symmetry: before any output
+    # a mesh or region the remesher cannot take: one line, before any output
+    remeshing = Remeshing.start(cfg, loaded, V_unit, constraints) if cfg.remesh else None
     ckpt = prepare_out(out, identity, resume, device)  # the checkpoint to resume (resumable elsewhere), or None
     # each guidance loads and checks what it needs (a missing model: one line), before any output
     prepared = prepare_guidance(cfg, device, encoder=encoder, explicit=explicit)
@@ -140,11 +153,18 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         atomic_write_bytes(out / "scene.xml", scene_xml)
         cfg = type(cfg)(**dict(cfg.to_dict(), scene=str(out / "scene.xml")))
     deformation = assemble(V_unit, loaded.F, cfg, prepared, constraints, device=device)
-    run = _Run(out, cfg, loaded, transform, deformation)
+    run = _Run(out, cfg, loaded, transform, deformation, remeshing=remeshing, prepared=prepared)
     if ckpt is not None:
+        if remeshing is not None:  # the rest the checkpoint was taken on
+            remeshing.load_state(ckpt["remeshing"])
+            if not is_source(remeshing.rest):
+                run.deformation.rebase(*_segment(run, remeshing.rest))
         run.deformation.load_state_dict(ckpt["state"])
-        run.done, run.wall, run.best = int(ckpt["iterations_done"]), float(ckpt["wall_s"]), ckpt["best"]
-        run.snapshots = _read_snapshots(run)
+        run.done, run.wall = int(ckpt["iterations_done"]), float(ckpt["wall_s"])
+        run.best = {k: dict(b, rest=rest_from_tensors(b.get("rest"))) if "rest" in b else b
+                    for k, b in ckpt["best"].items()}
+        run.snapshots = read_snapshots(run, {int(k): rest_from_tensors(r)
+                                              for k, r in (ckpt.get("snapshot_rests") or {}).items()})
     write_json(out / RUN_FILE, identity)
     log_path = out / "log.jsonl"
     run.rows = read_log(log_path, run.done)
@@ -157,6 +177,12 @@ def deform(mesh, prompt: str | None = None, base_prompt: str | None = None, out=
         raise Interrupted(run.done, out) from None
     _save_checkpoint(run)
     return _finish(run, figures, exr)
+
+
+def _segment(run: _Run, rest) -> tuple:
+    """The parameterisation, image formation and guidance of a rest shape, for ``Deformation.rebase``."""
+    d = run.deformation
+    return segment_parts(rest.V, rest.F, run.cfg, run.prepared, rest.constraints, d.device_name, d.precision)
 
 
 def _absolute_paths(cfg: DeformConfig) -> DeformConfig:
@@ -193,7 +219,10 @@ def _loop(run: _Run, log_path: Path, progress: bool) -> None:
                 bar.set_postfix({k: f"{step.losses[k]:.3f}" for k in names if k in step.losses}
                                 | {"s/it": f"{sum(step.times.values()):.2f}"})
                 if run.done % cfg.snapshot_every == 0 or run.done == cfg.iters:
-                    _snapshot(run)
+                    write_snapshot(run, _current_vertices(run.deformation))
+                if run.remeshing is not None and run.remeshing.due(run.done):
+                    remesh_now(run, lambda V, p: _untangle(run, V, f"the rest at iteration {run.done}", p),
+                               lambda rest: _segment(run, rest))
                 if run.done % cfg.checkpoint_every == 0:
                     _save_checkpoint(run)
     finally:
@@ -218,12 +247,19 @@ def _keep_best(run: _Run, step) -> None:
         if name not in run.best or loss < run.best[name]["loss"]:
             run.best[name] = {"loss": float(loss), "iteration": int(step.iteration), "V": step.vertices.clone(),
                               "parameter": None if step.parameter is None else step.parameter.clone()}
+            if run.remeshing is not None:  # the rest it deforms, whose triangles it has
+                run.best[name]["rest"] = run.remeshing.rest
 
 
 def _save_checkpoint(run: _Run) -> None:
     buf = io.BytesIO()
+    best = {k: dict(b, rest=None if b.get("rest") is None else rest_tensors(b["rest"]))
+            for k, b in run.best.items()}
     torch.save({"format": CHECKPOINT_FORMAT, "iterations_done": run.done, "wall_s": run.wall,
-                "state": run.deformation.state_dict(), "best": run.best}, buf)
+                "state": run.deformation.state_dict(), "best": best,
+                "remeshing": None if run.remeshing is None else run.remeshing.state(),
+                "snapshot_rests": {str(snap[0]): rest_tensors(snap[2]) for snap in run.snapshots[-FIGURE_SNAPSHOTS:]
+                                   if len(snap) == 3 and is_new_topology(snap[2])}}, buf)
     atomic_write_bytes(run.out / CHECKPOINT, buf.getvalue())
 
 
@@ -235,38 +271,19 @@ def _current_vertices(deformation: Deformation) -> np.ndarray:
     return V
 
 
-def _in_input_frame(run: _Run, V: np.ndarray) -> np.ndarray:
-    """(n,3) unit-frame vertices -> (n_file_verts,3) in the input's frame and vertex order."""
-    return run.loaded.to_file_order(run.transform.invert(V))
-
-
-def _snapshot_path(out: Path, done: int) -> Path:
-    return out / "snapshots" / f"iter_{done:05d}.obj"
-
-
-def _snapshot(run: _Run) -> None:
-    """snapshots/iter_N.obj in the input's frame; the unit-frame vertices stay in memory."""
-    V = _current_vertices(run.deformation)
-    run.snapshots.append((run.done, V))
-    write_result_mesh(_snapshot_path(run.out, run.done), run.loaded, _in_input_frame(run, V))
-
-
-def _read_snapshots(run: _Run) -> list:
-    """The snapshots a resumed run wrote before, back in the unit frame (the only time they are read)."""
-    found = []
-    for path in sorted((run.out / "snapshots").glob("iter_*.obj")):
-        done = int(path.stem.split("_")[1])
-        if done <= run.done:
-            found.append((done, run.transform.apply(load_mesh(path).V_file[run.loaded.vertex_map])))
-    return found
-
-
-def _untangle(run: _Run, V_src: np.ndarray, V: np.ndarray, what: str, parameter=None) -> tuple[np.ndarray, dict]:
+def _untangle(run: _Run, V: np.ndarray, what: str, parameter=None, rest=None) -> tuple[np.ndarray, dict]:
     """V (n,3, unit frame) moved back where, as written, it adds a self-intersection
     (``outputs.untangled``): with its parameter, J₀ + s_f·(J − J₀) solved (or V₀ + s_v·D, or R_i^s), else
-    per vertex on the straight line from the source (the solve is affine, so a single strength is
-    the line J₀ + s·(J − J₀) and the run's constraints hold on it); one line says what it did."""
+    per vertex on the straight line from the rest (the solve is affine, so a single strength is
+    the line J₀ + s·(J − J₀) and the run's constraints hold on it); one line says what it did.
+    rest : the ``Rest`` V deforms (--remesh; default the current one); only the current segment's
+    parameter has a path, an earlier segment's mesh goes back along the straight line."""
+    remeshing = run.remeshing
+    rest = rest if rest is not None else None if remeshing is None else remeshing.rest
+    current = remeshing is None or rest is remeshing.rest
+    parameter = parameter if current else None
     parameterization = run.deformation.parameterization
+    V_src = run.source_V if is_source(rest) else rest.V
 
     def vertices_at(s):
         s = np.asarray(s, dtype=np.float64)
@@ -275,12 +292,17 @@ def _untangle(run: _Run, V_src: np.ndarray, V: np.ndarray, what: str, parameter=
         return V_src + (s[:, None] if s.ndim else s) * (V - V_src)
 
     domain = parameterization.strength_domain if parameter is not None else PER_VERTEX
-    obj = what != "the result" and run.loaded.gltf is not None  # best_*.obj of a glTF input: 17-digit OBJ
-    if obj not in run.source_pairs:
-        run.source_pairs[obj] = written_source_pairs(run.loaded, run.transform, V_src, obj=obj)
-    source = run.source_pairs[obj]
-    V_out, record = untangled(run.loaded, run.transform, V_src, vertices_at, allow=run.cfg.allow_intersections,
-                              domain=domain, mirror=parameterization.constraints.pair, source_pairs=source, obj=obj)
+    allow = run.cfg.allow_intersections
+    if not is_source(rest):
+        pairs = remeshing.rest_pairs(run.transform) if current else rest_crossings(rest.V, rest.F, run.transform)
+        V_out, record = untangle_on(rest, pairs, run.transform, vertices_at, domain, allow)
+    else:
+        obj = what != "the result" and run.loaded.gltf is not None  # best_*.obj of a glTF input: 17-digit OBJ
+        if obj not in run.source_pairs:
+            run.source_pairs[obj] = written_source_pairs(run.loaded, run.transform, V_src, obj=obj)
+        source = run.source_pairs[obj]
+        V_out, record = untangled(run.loaded, run.transform, V_src, vertices_at, allow=allow, domain=domain,
+                                  mirror=parameterization.constraints.pair, source_pairs=source, obj=obj)
     note = backoff_note(record, what)
     if note:
         print(f"mideform: {note}", file=sys.stderr)
@@ -290,25 +312,46 @@ def _untangle(run: _Run, V_src: np.ndarray, V: np.ndarray, what: str, parameter=
 def _finish(run: _Run, figures: bool, exr: bool = False, interrupted: bool = False) -> dict:
     """The outputs of a run so far: meshes, renders, figures and summary.json; returns the summary."""
     d, cfg, loaded = run.deformation, run.cfg, run.loaded
-    V_src = d.V0.double().cpu().numpy()
-    V_res, intersections = _untangle(run, V_src, _current_vertices(d), "the result", d.parameterization.parameter)
-    paths = write_mesh_outputs(run.out, loaded, run.transform, V_src, V_res)
+    remeshing = run.remeshing
+    V_src = run.source_V
+    out_rest = None if remeshing is None else remeshing.rest
+    if remeshing is not None and remeshing.final is not None:  # the last remesh, checked when it was made
+        out_rest = remeshing.final[0]
+        V_res, intersections = out_rest.V, remeshing.final_record
+    else:
+        V_res, intersections = _untangle(run, _current_vertices(d), "the result", d.parameterization.parameter)
+    if is_new_topology(out_rest):
+        paths = write_remeshed_outputs(run.out, loaded, run.transform, V_src, out_rest, V_res)
+    else:
+        paths = write_mesh_outputs(run.out, loaded, run.transform, V_src, V_res)
     best_intersections = {}
     for name, best in run.best.items():
         paths[f"best_{name}"] = run.out / f"best_{name}.obj"
-        V_best, best_intersections[name] = _untangle(run, V_src, best["V"].double().cpu().numpy(), f"best_{name}.obj",
-                                                        best["parameter"])
-        write_result_mesh(paths[f"best_{name}"], loaded, _in_input_frame(run, V_best))
+        rest = best.get("rest")
+        V_best, best_intersections[name] = _untangle(run, best["V"].double().cpu().numpy(), f"best_{name}.obj",
+                                                     best["parameter"], rest)
+        if is_new_topology(rest):
+            write_rest_mesh(paths[f"best_{name}"], loaded, run.transform, rest, V_best)
+        else:
+            write_result_mesh(paths[f"best_{name}"], loaded, in_input_frame(run, V_best))
+    F_res = loaded.F if out_rest is None else out_rest.F
+    renderer = d.renderer if remeshing is None else renderer_for(cfg, V_res, F_res, d.device_name)
+    source_renderer = d.renderer if remeshing is None else d.source_imaging.renderer
     if figures:
-        for name, img in preview_images(d.renderer, V_res).items():
+        for name, img in preview_images(renderer, V_res).items():
             save_png(run.out / "renders" / f"result_{name}.png", img)
-        for name, img in preview_images(d.renderer, d.V0.cpu().numpy()).items():
+        for name, img in preview_images(source_renderer, V_src).items():
             save_png(run.out / "renders" / f"source_{name}.png", img)
-        snapshots = [V for _, V in run.snapshots][-FIGURE_SNAPSHOTS:]
-        write_figures(run.out, V_src, V_res, loaded.F, snapshots, run.rows, res=max(96, min(256, 2 * cfg.res)))
+        res = max(96, min(256, 2 * cfg.res))
+        if remeshing is None:
+            snapshots = [V for _, V in run.snapshots][-FIGURE_SNAPSHOTS:]
+            write_figures(run.out, V_src, V_res, loaded.F, snapshots, run.rows, res=res)
+        else:
+            write_segment_figures(run.out, loaded, V_src, out_rest, V_res, run.snapshots[-FIGURE_SNAPSHOTS:],
+                                           run.rows, res)
     if exr:
-        for who, V in (("result", V_res), ("source", d.V0.cpu().numpy())):
-            for name, layers in preview_layers(d.renderer, V).items():
+        for who, r, V in (("result", renderer, V_res), ("source", source_renderer, V_src)):
+            for name, layers in preview_layers(r, V).items():
                 save_exr(run.out / "renders" / f"{who}_{name}.exr", layers)
     rows = run.rows
     stage_means = {s: float(np.mean([r["times"].get(s, 0.0) for r in rows])) if rows else 0.0 for s in STAGES}
@@ -332,6 +375,8 @@ def _finish(run: _Run, figures: bool, exr: bool = False, interrupted: bool = Fal
                  for name, b in run.best.items()},
         "intersections": intersections,
         "rolled_back_steps": d.rollbacks,
+        **({} if remeshing is None else {"segments": remeshing.segments,
+                                         "result_mesh": {"vertices": int(len(V_res)), "faces": int(len(F_res))}}),
         "encoder": None if getattr(d.guidance, "encoder", None) is None else d.guidance.encoder.describe(),
         "guidance": d.guidance.describe(),
         "peak_memory_mib": {k: round(v, 1) for k, v in peak_memory_mib(d.device_name).items()},

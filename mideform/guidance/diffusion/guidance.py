@@ -29,7 +29,7 @@ from torch.utils.checkpoint import checkpoint
 
 from dataclasses import dataclass
 
-from .weight_schedule import stage_weight_schedule
+from ...options import schedule
 from ..guidance import Clock, RenderedViews
 from .score_distillation import cascaded_condition, sds_gradient, sds_loss, timestep_bounds
 
@@ -104,7 +104,7 @@ class SdsGuidance:
         self.embeddings = {k: v.to(self.device) for k, v in embeddings.items()}
         self.uncond = uncond.to(self.device)
         self.weights = config.target_weights[: len(config.prompt)]
-        self.stage2_weight = stage_weight_schedule(config.stage2_weight)
+        self.stage2_weight = schedule(config.stage2_weight)
         self.passes = int(config.sds_passes)
 
     def describe(self) -> dict:

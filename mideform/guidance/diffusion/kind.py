@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from ...options import ConfigError, option
 from ..guidance import GuidanceKind, LossTerm, register_guidance
 from .models import CFG_FORMS, OFFLOAD, DiffusionError, parse_spec
-from .weight_schedule import stage_weight_schedule
+from ...options import schedule
 
 __all__ = ["SdsSettings", "SDS"]
 
@@ -57,7 +57,7 @@ def check(cfg) -> None:
             parse_spec(cfg.diffusion_stage2, 2)
             if first.kind != "if1":
                 raise ConfigError(f"--diffusion-stage2 cascades DeepFloyd IF; --diffusion {cfg.diffusion} is not IF stage I")
-        stage_weight_schedule(cfg.stage2_weight)
+        schedule(cfg.stage2_weight)
     except (DiffusionError, ValueError) as exc:
         raise ConfigError(str(exc)) from None
 
