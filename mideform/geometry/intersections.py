@@ -18,7 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-__all__ = ["intersecting_pairs", "new_pairs", "pairs_not_in", "group_pairs", "linked_faces", "welded_faces",
+__all__ = ["intersecting_pairs", "new_pairs", "pairs_not_in", "rows_not_in", "group_pairs", "linked_faces", "welded_faces",
            "obj_written", "OBJ_DIGITS"]
 
 OBJ_DIGITS = 17  # significant digits of an OBJ position as mideform.io writes it (write_obj, write_obj_like)
@@ -79,12 +79,17 @@ def pairs_not_in(pairs, known) -> np.ndarray:
     ``intersecting_pairs`` returns them. Returns the (k',2) int64 rows of ``pairs`` kept, in order.
     """
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    return pairs[rows_not_in(pairs, known)]
+
+
+def rows_not_in(pairs, known) -> np.ndarray:
+    """(k,) bool: which rows of ``pairs`` (k,2) are not rows of ``known`` (j,2) (``pairs_not_in``'s test)."""
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     known = np.asarray(known, dtype=np.int64).reshape(-1, 2)
     if len(pairs) == 0 or len(known) == 0:
-        return pairs
+        return np.ones(len(pairs), bool)
     known_set = {tuple(p) for p in known.tolist()}
-    keep = np.array([tuple(p) not in known_set for p in pairs.tolist()], dtype=bool)
-    return pairs[keep]
+    return np.array([tuple(p) not in known_set for p in pairs.tolist()], dtype=bool)
 
 
 def new_pairs(V_source, V, F) -> np.ndarray:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RemeshError", "RemeshMap", "remesh", "remeshable"]
+__all__ = ["RemeshError", "RemeshMap", "remesh", "remeshable", "vertex_points", "surface_points", "values_at"]
 
 
 class RemeshError(ValueError):
@@ -51,9 +51,16 @@ class RemeshMap:
 
     def interpolate(self, F_old: np.ndarray, values: np.ndarray) -> np.ndarray:
         """Per-vertex values (n, …) of the input moved to the new vertices (n', …), barycentrically."""
-        corners = values[np.asarray(F_old)[self.face]]  # (n', 3, …)
-        w = self.bary.reshape(self.bary.shape + (1,) * (values.ndim - 1)).astype(values.dtype)
-        return (w * corners).sum(axis=1)
+        return values_at(F_old, self.face, self.bary, values)
+
+
+def values_at(F, face, bary, values) -> np.ndarray:
+    """Per-vertex values (n, …) of the mesh with faces F at points given by face (k,) and barycentric
+    coordinates bary (k,3): (k, …)."""
+    values = np.asarray(values)
+    corners = values[np.asarray(F)[face]]  # (k, 3, …)
+    w = np.asarray(bary).reshape(np.shape(bary) + (1,) * (values.ndim - 1)).astype(values.dtype)
+    return (w * corners).sum(axis=1)
 
 
 def remeshable(F: np.ndarray, selection: np.ndarray | None = None, what: str = "mesh") -> None:
@@ -101,7 +108,7 @@ def remesh(V, F, length: float, selection=None, iterations: int = 5, project: bo
     border = np.unique(igl.boundary_facets(Fp)[0]) if len(Fp) else np.zeros(0, np.int64)
     # the patch's border is held: features come back first, in the order given
     U, G = remesh_botsch(Vp, Fp.astype(np.int32), int(iterations), float(length), bool(project),
-                                    feature=border.astype(np.int32))
+                         feature=border.astype(np.int32))
     U, G = np.asarray(U, np.float64), np.asarray(G, np.int64)
     k = len(border)
     outside_faces = np.flatnonzero(~in_patch)
@@ -120,31 +127,38 @@ def remesh(V, F, length: float, selection=None, iterations: int = 5, project: bo
     # where each vertex lies on the input: its own corner for the kept ones, a projection for the new
     face = np.empty(len(V_new), np.int64)
     bary = np.zeros((len(V_new), 3))
-    corner_face, corner = _a_face_of_each_vertex(F, len(V))
+    own_face, own_bary = vertex_points(F, len(V))
     n_kept = len(kept_vertices)
-    face[:n_kept], bary[np.arange(n_kept), corner[kept_vertices]] = corner_face[kept_vertices], 1.0
+    face[:n_kept], bary[:n_kept] = own_face[kept_vertices], own_bary[kept_vertices]
     if len(V_new) > n_kept:
-        face[n_kept:], bary[n_kept:] = _project(V_new[n_kept:], V, F, patch_faces)
+        face[n_kept:], bary[n_kept:] = surface_points(V_new[n_kept:], V, F, patch_faces)
     parent = np.concatenate([outside_faces, _parents(V_new, F_new[len(outside_faces):], V, F, patch_faces, length)])
     kept = np.zeros(len(F_new), bool)
     kept[:len(outside_faces)] = True
     return V_new, F_new, RemeshMap(face, bary, parent, kept, kept_vertices)
 
 
-def _a_face_of_each_vertex(F: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """(n,) a face each vertex is a corner of, and which corner (−1 for an unused vertex)."""
+def vertex_points(F: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each of the n vertices as a point of the mesh: (n,) the first face it is a corner of (−1 for an
+    unused vertex) and (n,3) barycentric coordinates there, 1 at its own corner."""
+    F = np.asarray(F, np.int64)
     face, corner = np.full(n, -1, np.int64), np.zeros(n, np.int64)
     flat = F.ravel()
     order = np.arange(flat.size)[::-1]  # the first face wins: written last
     face[flat[order]], corner[flat[order]] = order // 3, order % 3
-    return face, corner
+    bary = np.zeros((n, 3))
+    bary[np.arange(n), corner] = 1.0
+    return face, bary
 
 
-def _project(P: np.ndarray, V: np.ndarray, F: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each point of P (k,3) on its closest face among ``faces`` of (V, F): (k,) face, (k,3) barycentric."""
+def surface_points(P: np.ndarray, V: np.ndarray, F: np.ndarray, faces: np.ndarray | None = None):
+    """Each point of P (k,3) on its closest face of (V, F), among ``faces`` (indices, default all):
+    (k,) face and (k,3) barycentric coordinates (clipped to the triangle, summing to 1)."""
     import igl
 
-    _, i, C = igl.point_mesh_squared_distance(P, V, F[faces])
+    V, F = np.asarray(V, np.float64), np.asarray(F, np.int64)
+    faces = np.arange(len(F)) if faces is None else np.asarray(faces)
+    _, i, C = igl.point_mesh_squared_distance(np.asarray(P, np.float64), V, F[faces])
     T = F[faces[i]]
     b = igl.barycentric_coordinates(np.ascontiguousarray(C), V[T[:, 0]], V[T[:, 1]], V[T[:, 2]])
     b = np.clip(np.nan_to_num(b, nan=1.0 / 3.0), 0.0, None)

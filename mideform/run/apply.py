@@ -125,77 +125,77 @@ def apply_run(run_dir, strengths, out, *, figures: bool = True, allow_intersecti
     if local_step is not None:
         own["normals_local_step"] = local_step
     if remeshed is not None:
-        return _apply_last_segment(LastSegment(cfg, remeshed, parameter, own), loaded, V_unit, transform, strengths, out,
-                                   figures, allow_intersections, run_dir)
+        segment = LastSegment(cfg, remeshed, parameter, own)
+        if not segment.fits():
+            raise RunError(f"{run_dir}: the checkpoint's parameter does not fit its rest shape (a damaged run folder?)")
+        rest = segment.out_rest
+
+        def write(path, V):
+            if is_new_topology(rest):
+                write_rest_mesh(path, loaded, transform, rest, V)
+            else:
+                write_result_mesh(path, loaded, loaded.to_file_order(transform.invert(V)))
+
+        def strip_renderer(meshes):
+            from .figures import COLOR_SCENE, Renderer
+            from .segments import source_colours
+
+            return Renderer(meshes[0], rest.F, scene=COLOR_SCENE, res=192, spp=16,
+                            vertex_colors=source_colours(rest, V_unit, loaded.F))
+
+        found = _write_strengths(strengths, out, loaded, segment.vertices_at,
+                                 lambda s: segment.untangled(s, transform, allow_intersections), write,
+                                 strip_renderer if figures else None)
+        return {"parameterization": segment.parameterization.report(), **found}
     parameterization = build_parameterization(cfg.param, V_unit, loaded.F, constraints_for(cfg, loaded, transform), **own)
     if parameter.shape != parameterization.parameter.shape:
         raise RunError(f"{run_dir}: the checkpoint does not fit the mesh {loaded.path} (was it changed?)")
-    paths, times, meshes, written, records = strength_paths(out, strengths), [], [], [], []
     source_pairs = written_source_pairs(loaded, transform, V_unit)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    for s, path in zip(strengths, paths):
-        t0 = time.perf_counter()
-        V = parameterization.vertices_at(parameter, s)  # the solve, with the factor made once above
-        times.append(time.perf_counter() - t0)
-        record = None
-        if s != 0.0:  # along the line to S, either way (S < 0 reverses the deformation)
-            sign = 1.0 if s > 0 else -1.0
-            V, record = untangled(loaded, transform, V_unit, lambda u: parameterization.vertices_at(parameter, sign * np.asarray(u)),
-                                  abs(s), allow=allow_intersections, domain=parameterization.strength_domain,
-                                  mirror=parameterization.constraints.pair, source_pairs=source_pairs)
-            record = _signed(record, sign)
-            s = record["s"]
-        written.append(s)
-        records.append(record)
-        meshes.append(V)
-        write_result_mesh(path, loaded, loaded.to_file_order(transform.invert(V)))
-    copy_materials(out.parent, loaded)
-    strip = None
-    if figures and len(strengths) > 1:
-        from .figures import color_renderer, snapshot_strip
-        from ..render.previews import save_png
 
-        strip = out.with_name(f"{out.stem}_strip.png")
-        save_png(strip, snapshot_strip(color_renderer(V_unit, loaded.F, res=192), meshes))
-    return {"parameterization": parameterization.report(), "outputs": [str(p) for p in paths], "strengths": list(strengths), "written": written,
-            "intersections": records, "solve_s": times, "strip": None if strip is None else str(strip)}
+    def untangle(s):  # along the line to S, either way (S < 0 reverses the deformation)
+        sign = 1.0 if s > 0 else -1.0
+        V, record = untangled(loaded, transform, V_unit, lambda u: parameterization.vertices_at(parameter, sign * np.asarray(u)),
+                              abs(s), allow=allow_intersections, domain=parameterization.strength_domain,
+                              mirror=parameterization.constraints.pair, source_pairs=source_pairs)
+        return V, _signed(record, sign)
+
+    def strip_renderer(meshes):
+        from .figures import color_renderer
+
+        return color_renderer(V_unit, loaded.F, res=192)
+
+    found = _write_strengths(strengths, out, loaded, lambda s: parameterization.vertices_at(parameter, s), untangle,
+                             lambda path, V: write_result_mesh(path, loaded, loaded.to_file_order(transform.invert(V))),
+                             strip_renderer if figures else None)
+    return {"parameterization": parameterization.report(), **found}
 
 
-def _apply_last_segment(segment: LastSegment, loaded, V_unit, transform, strengths, out, figures, allow,
-                        run_dir) -> dict:
-    """``apply_run`` for a remeshed run: each strength from its last rest (0) to its result (1), on the
-    result's triangles (``segments.LastSegment``)."""
-    if not segment.fits():
-        raise RunError(f"{run_dir}: the checkpoint's parameter does not fit its rest shape (a damaged run folder?)")
+def _write_strengths(strengths, out, loaded, solve, untangle, write, strip_renderer) -> dict:
+    """Each strength's mesh written (``strength_paths``): solve(s) the mesh (n,3) unit frame, timed;
+    for s ≠ 0 untangle(s) -> (mesh, the search's record) moved back where it adds crossings; write(path,
+    mesh); with several strengths and a strip_renderer (meshes -> Renderer), the strip beside them.
+    Returns apply_run's "outputs", "strengths", "written", "intersections", "solve_s" and "strip"."""
     paths, times, meshes, written, records = strength_paths(out, strengths), [], [], [], []
     out.parent.mkdir(parents=True, exist_ok=True)
-    rest = segment.out_rest
     for s, path in zip(strengths, paths):
         t0 = time.perf_counter()
-        V = segment.vertices_at(s)
+        V = solve(s)  # the solve, with the factor made once
         times.append(time.perf_counter() - t0)
         record = None
         if s != 0.0:
-            V, record = segment.untangled(s, transform, allow)
+            V, record = untangle(s)
             s = record["s"]
         written.append(s)
         records.append(record)
         meshes.append(V)
-        if is_new_topology(rest):
-            write_rest_mesh(path, loaded, transform, rest, V)
-        else:
-            write_result_mesh(path, loaded, loaded.to_file_order(transform.invert(V)))
+        write(path, V)
     copy_materials(out.parent, loaded)
     strip = None
-    if figures and len(strengths) > 1:
-        from .figures import Renderer, COLOR_SCENE, snapshot_strip
+    if strip_renderer is not None and len(strengths) > 1:
+        from .figures import snapshot_strip
         from ..render.previews import save_png
-        from .segments import source_colours
 
         strip = out.with_name(f"{out.stem}_strip.png")
-        colours = source_colours(rest, V_unit, loaded.F)
-        r = Renderer(meshes[0], rest.F, scene=COLOR_SCENE, res=192, spp=16, vertex_colors=colours)
-        save_png(strip, snapshot_strip(r, meshes))
-    return {"parameterization": segment.parameterization.report(), "outputs": [str(p) for p in paths],
-            "strengths": list(strengths), "written": written, "intersections": records, "solve_s": times,
-            "strip": None if strip is None else str(strip)}
+        save_png(strip, snapshot_strip(strip_renderer(meshes), meshes))
+    return {"outputs": [str(p) for p in paths], "strengths": list(strengths), "written": written,
+            "intersections": records, "solve_s": times, "strip": None if strip is None else str(strip)}

@@ -19,8 +19,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..geometry.intersections import intersecting_pairs
-from ..geometry.isotropic_remeshing import RemeshMap, remesh
+from ..geometry.intersections import intersecting_pairs, rows_not_in
+from ..geometry.isotropic_remeshing import RemeshMap, remesh, surface_points, values_at, vertex_points
 from ..geometry.selection import select_vertices
 from ..parameterization.constraints import Constraints
 
@@ -56,12 +56,8 @@ class Rest:
     def of_source(cls, V, F, constraints: Constraints, selected: np.ndarray) -> "Rest":
         """The source (V (n,3) unit frame, F (m,3)) as the first rest: each vertex its own corner."""
         F = np.asarray(F, np.int64)
-        n, m = len(V), len(F)
-        face, corner = np.full(n, -1, np.int64), np.zeros(n, np.int64)
-        order = np.arange(F.size)[::-1]  # the first face a vertex is a corner of
-        face[F.ravel()[order]], corner[F.ravel()[order]] = order // 3, order % 3
-        bary = np.zeros((n, 3))
-        bary[np.arange(n), corner] = 1.0
+        m = len(F)
+        face, bary = vertex_points(F, len(V))
         return cls(np.asarray(V, np.float64), F, constraints.fixed.copy(), constraints.free_faces.copy(),
                    np.asarray(selected, bool).copy(), face, bary, np.arange(m), np.arange(m))
 
@@ -71,7 +67,7 @@ class Rest:
 
     def source_points(self, V_source, F_source) -> np.ndarray:
         """(n,3) each vertex's point on the source mesh (V_source (k,3), F_source: the source's faces)."""
-        return (self.bary[:, :, None] * np.asarray(V_source)[np.asarray(F_source)[self.face]]).sum(axis=1)
+        return values_at(F_source, self.face, self.bary, V_source)
 
     def state(self) -> dict:
         """The rest as a checkpoint holds it (arrays and numbers)."""
@@ -104,8 +100,6 @@ def remeshed_rest(rest: Rest, V, length: float, iterations: int, V_source, F_sou
     """The next rest: (V (n,3), rest.F), the deformed mesh of ``rest``'s segment, remeshed towards
     edges of ``length`` where ``rest.selected`` allows. V_source (k,3), F_source: the source, onto
     which the new vertices' source points are projected. Returns (new Rest, the map onto (V, rest.F))."""
-    import igl
-
     V_new, F_new, found = remesh(V, rest.F, length, rest.selected, iterations)
     k, n_new, keep_v = found.n_kept, len(V_new), found.kept_vertices
     # the kept vertices keep their source points exactly; the new ones: interpolated, projected back
@@ -113,13 +107,7 @@ def remeshed_rest(rest: Rest, V, length: float, iterations: int, V_source, F_sou
     face, bary = np.empty(n_new, np.int64), np.empty((n_new, 3))
     face[:k], bary[:k] = rest.face[keep_v], rest.bary[keep_v]
     if n_new > k:
-        F_src = np.asarray(F_source, np.int64)
-        _, i, C = igl.point_mesh_squared_distance(points[k:], np.asarray(V_source, np.float64), F_src)
-        T = F_src[i]
-        b = igl.barycentric_coordinates(np.ascontiguousarray(C), *(np.asarray(V_source, np.float64)[T[:, j]]
-                                                                 for j in range(3)))
-        b = np.clip(np.nan_to_num(b, nan=1.0 / 3.0), 0.0, None)
-        face[k:], bary[k:] = i, b / b.sum(axis=1, keepdims=True)
+        face[k:], bary[k:] = surface_points(points[k:], V_source, F_source)
     n_out = int(found.kept.sum())
     fixed = np.concatenate([rest.fixed[keep_v], np.zeros(n_new - k, bool)])
     selected = np.concatenate([rest.selected[keep_v], np.ones(n_new - k, bool)])
@@ -170,11 +158,5 @@ def new_crossings(rest: Rest, found: RemeshMap, V_before, F_before, before_pairs
     parents = np.sort(found.parent[pairs], axis=1)
     # a pair with no parent, or one parent (a fold), or parents that did not cross before: made here
     made = (parents < 0).any(axis=1) | (parents[:, 0] == parents[:, 1])
-    made[~made] = _not_in(parents[~made], before_pairs)
+    made[~made] = rows_not_in(parents[~made], before_pairs)
     return pairs[made]
-
-
-def _not_in(pairs, known) -> np.ndarray:
-    """(k,) bool: which rows of ``pairs`` are not rows of ``known``."""
-    known_set = {tuple(p) for p in np.asarray(known, np.int64).reshape(-1, 2).tolist()}
-    return np.array([tuple(p) not in known_set for p in pairs.tolist()], dtype=bool)

@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from ..geometry.backoff import back_off
-from ..geometry.isotropic_remeshing import RemeshMap, remeshable
+from ..geometry.isotropic_remeshing import RemeshMap, remeshable, vertex_points
 from ..options import schedule
 from .rebase import Rest, mean_edge_length, moved_state, new_crossings, remesh_selection, remeshed_rest, rest_crossings
 
@@ -72,12 +72,18 @@ class Remeshing:
                 "segments": self.segments}
 
     def load_state(self, state: dict) -> None:
-        self.adopt(Rest.from_state(_arrays(state["rest"])))
-        final = state.get("final")
-        self.final = None if final is None else (Rest.from_state(_arrays(final["rest"])),
-                                                 RemeshMap(**_arrays(final["map"])))
+        rest, self.final = read_rests(state)
+        self.adopt(rest)
         self.final_record = state.get("final_record")
         self.segments = list(state.get("segments", []))
+
+
+def read_rests(state: dict) -> tuple[Rest, tuple[Rest, RemeshMap] | None]:
+    """A checkpoint's ``remeshing``: (the current rest, (the last remesh's result, its map onto that
+    rest) or None)."""
+    final = state.get("final")
+    return Rest.from_state(_arrays(state["rest"])), None if final is None else (
+        Rest.from_state(_arrays(final["rest"])), RemeshMap(**_arrays(final["map"])))
 
 
 def _json_ready(record: dict) -> dict:
@@ -105,8 +111,7 @@ def _arrays(d: dict) -> dict:
 def identity_map(rest: Rest) -> RemeshMap:
     """The map of a mesh onto itself (a remesh not taken: the same triangles)."""
     n, m = len(rest.V), len(rest.F)
-    again = Rest.of_source(rest.V, rest.F, rest.constraints, rest.selected)
-    return RemeshMap(again.face, again.bary, np.arange(m), np.ones(m, bool), np.arange(n))
+    return RemeshMap(*vertex_points(rest.F, n), np.arange(m), np.ones(m, bool), np.arange(n))
 
 
 def untangle_on(rest: Rest, pairs, transform, vertices_at, domain, allow: bool, s_max: float = 1.0):
@@ -260,12 +265,9 @@ class LastSegment:
     def __init__(self, cfg, state: dict, parameter, settings: dict):
         from ..parameterization.parameterization import build_parameterization
 
-        remeshing = Remeshing.__new__(Remeshing)
-        remeshing.load_state(state)
-        self.rest, self.parameter = remeshing.rest, parameter
+        (self.rest, self.final), self.parameter = read_rests(state), parameter
         self.parameterization = build_parameterization(cfg.param, self.rest.V, self.rest.F, self.rest.constraints,
                                                        **settings)
-        self.final = remeshing.final
         self.out_rest = self.rest if self.final is None else self.final[0]
 
     def fits(self) -> bool:
